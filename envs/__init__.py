@@ -1,0 +1,63 @@
+"""Pixel classic-control environments in JAX, each exposing its true state.
+
+    env = envs.make("cartpole")                 # uint8[4, 64, 64] observations
+    env = envs.make("pendulum", pixels=False)   # the true state as observation
+    obs, state = env.reset(key)
+    obs, state, reward, terminated, truncated, info = env.step(key, state, action)
+    s = env.true_state(state)                   # float32[env.state_size]
+"""
+
+from __future__ import annotations
+
+import importlib
+
+from envs.base import Env, PixelEnv, PixelState
+
+# name -> "module:Class", imported on first use so `import envs` stays light.
+REGISTRY = {
+    "cartpole": "envs.cartpole:CartPole",
+    "cartpole-continuous": "envs.cartpole_continuous:ContinuousCartPole",
+    "acrobot": "envs.acrobot:Acrobot",
+    "mountaincar": "envs.mountaincar:MountainCar",
+    "pendulum": "envs.pendulum:Pendulum",
+}
+OPTIONS = {"image_size": 64, "frame_stack": 4, "pixels": True}
+MIN_IMAGE_SIZE = 8
+
+
+def names() -> list[str]:
+    """The registered env names."""
+    return list(REGISTRY)
+
+
+def _check_int(key: str, value, low: int) -> None:
+    if isinstance(value, bool) or not isinstance(value, int) or value < low:
+        raise ValueError(f"envs.make: {key} must be an integer >= {low}, got {value!r}")
+
+
+def make(name: str, **options) -> Env | PixelEnv:
+    """Build a registered env.
+
+    Options: image_size (int, H = W, default 64), frame_stack (int L, default 4),
+    pixels (bool, default True; False gives the true state float32[n] as observation).
+    Raises ValueError naming the valid choices for an unknown name or option.
+    """
+    if name not in REGISTRY:
+        raise ValueError(f"unknown env {name!r}; valid envs: {', '.join(REGISTRY)}")
+    unknown = sorted(set(options) - set(OPTIONS))
+    if unknown:
+        valid = ", ".join(f"{k} (default {v!r})" for k, v in OPTIONS.items())
+        raise ValueError(f"unknown option(s) {', '.join(map(repr, unknown))} for envs.make; valid options: {valid}")
+    opts = {**OPTIONS, **options}
+    _check_int("image_size", opts["image_size"], MIN_IMAGE_SIZE)
+    _check_int("frame_stack", opts["frame_stack"], 1)
+    if not isinstance(opts["pixels"], bool):
+        raise ValueError(f"envs.make: pixels must be True or False, got {opts['pixels']!r}")
+    module, cls = REGISTRY[name].split(":")
+    env = getattr(importlib.import_module(module), cls)()
+    if not opts["pixels"]:
+        return env
+    return PixelEnv(env, opts["image_size"], opts["frame_stack"])
+
+
+__all__ = ["Env", "PixelEnv", "PixelState", "REGISTRY", "OPTIONS", "make", "names"]

@@ -1,0 +1,194 @@
+"""The environment API shared by every psrl-jax env, and the one pixel wrapper.
+
+`Env` is a gymnax-style functional environment whose observation is the true state
+s = `true_state(state)`; each env file subclasses it with its dynamics, its true state and
+its drawing. `PixelEnv` wraps any `Env`: it renders the state with the SDF rasteriser and
+keeps a stack of the last L frames, so the observation becomes uint8[L, H, W] while the
+true state stays available through `true_state` and `info["state"]`.
+
+Both follow gymnax >= 1.0: `reset(key, params) -> (obs, state)` and
+`step(key, state, action, params) -> (obs, state, reward, terminated, truncated, info)`,
+auto-resetting when an episode ends. Everything is pure, jittable and vmappable.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import chex
+import jax
+import jax.numpy as jnp
+import numpy as np
+from flax import struct
+from gymnax.environments import spaces
+
+from envs import render
+
+
+class Env:
+    """Base of the state-observation envs. Subclasses define the abstract methods.
+
+    Subclass contract (all pure):
+      default_params                          -> params pytree with `max_steps_in_episode`
+      reset_state(key, params)                -> env state (with an int `time` field)
+      step_state(key, state, action, params)  -> (state, reward f32[], terminated bool[])
+      true_state(state)                       -> float32[state_size]
+      action_space(params), state_bounds(params) -> gymnax spaces / (low, high)
+      canvas(size)                            -> render.Canvas
+      background(canvas)                      -> float32[H, W] static layers (computed once)
+      draw(state, canvas, background)         -> float32[H, W] in [0, 1]
+    """
+
+    name: str
+    state_size: int
+
+    @property
+    def default_params(self):
+        raise NotImplementedError
+
+    def reset_state(self, key: chex.PRNGKey, params) -> Any:
+        raise NotImplementedError
+
+    def step_state(self, key: chex.PRNGKey, state, action, params):
+        raise NotImplementedError
+
+    def true_state(self, state) -> jax.Array:
+        raise NotImplementedError
+
+    def action_space(self, params=None):
+        raise NotImplementedError
+
+    def state_bounds(self, params) -> tuple[np.ndarray, np.ndarray]:
+        raise NotImplementedError
+
+    def canvas(self, size: int) -> render.Canvas:
+        raise NotImplementedError
+
+    def background(self, canvas: render.Canvas) -> np.ndarray:
+        raise NotImplementedError
+
+    def draw(self, state, canvas: render.Canvas, background) -> jax.Array:
+        raise NotImplementedError
+
+    # ---- the public API, shared by every env -------------------------------------------
+
+    def observation_space(self, params=None) -> spaces.Box:
+        """Box of the true state, float32[state_size]."""
+        low, high = self.state_bounds(params or self.default_params)
+        return spaces.Box(low, high, (self.state_size,), jnp.float32)
+
+    def reset(self, key: chex.PRNGKey, params=None) -> tuple[jax.Array, Any]:
+        """-> (obs float32[n], state)."""
+        params = self.default_params if params is None else params
+        state = self.reset_state(key, params)
+        return self.true_state(state), state
+
+    def step(self, key: chex.PRNGKey, state, action, params=None):
+        """One transition with auto-reset.
+
+        Returns (obs, state, reward f32[], terminated bool[], truncated bool[], info).
+        `truncated` is the time limit (Gymnasium's TimeLimit: it may be set together with
+        `terminated`); `info["state"]` is the true state reached by this step, before any
+        reset, and `obs`/`state` are the reset ones when the episode ended.
+        """
+        params = self.default_params if params is None else params
+        key_step, key_reset = jax.random.split(key)
+        next_state, reward, terminated = self.step_state(key_step, state, action, params)
+        truncated = next_state.time >= params.max_steps_in_episode
+        info = {"state": self.true_state(next_state)}
+        done = jnp.logical_or(terminated, truncated)
+        reset_state = self.reset_state(key_reset, params)
+        state = jax.tree.map(lambda r, s: jnp.where(done, r, s), reset_state, next_state)
+        obs = self.true_state(state)
+        reward = jnp.asarray(reward, jnp.float32)
+        terminated = jnp.asarray(terminated, jnp.bool_)
+        return obs, state, reward, terminated, truncated, info
+
+
+class GymnaxEnv(Env):
+    """An `Env` whose dynamics are a gymnax environment's `reset_env` / `step_env`."""
+
+    def __init__(self, dynamics):
+        self.dynamics = dynamics
+
+    @property
+    def default_params(self):
+        return self.dynamics.default_params
+
+    def reset_state(self, key, params):
+        return self.dynamics.reset_env(key, params)[1]
+
+    def step_state(self, key, state, action, params):
+        _, state, reward, terminated, _ = self.dynamics.step_env(key, state, action, params)
+        return state, reward, terminated
+
+    def action_space(self, params=None):
+        return self.dynamics.action_space(params or self.default_params)
+
+
+@struct.dataclass
+class PixelState:
+    """State of a `PixelEnv`: the wrapped env's state and the frame stack uint8[L, H, W]."""
+
+    env_state: Any
+    frames: jax.Array
+
+
+def push_frame(frames: jax.Array, frame: jax.Array, reset: jax.Array) -> jax.Array:
+    """Shift a frame stack by one: uint8[L, H, W], uint8[H, W], bool[] -> uint8[L, H, W].
+
+    The newest frame goes last; on `reset` every slot takes the new frame, so an episode
+    never sees frames of the one before.
+    """
+    older = jnp.where(reset, frame[None], frames[1:])
+    return jnp.concatenate([older, frame[None]], axis=0)
+
+
+class PixelEnv:
+    """Pixel observations for any `Env`: uint8[frame_stack, image_size, image_size]."""
+
+    def __init__(self, env: Env, image_size: int, frame_stack: int):
+        self.env = env
+        self.image_size = image_size
+        self.frame_stack = frame_stack
+        self.canvas = env.canvas(image_size)
+        # Static layers are drawn once here and enter every step as a constant.
+        self._background = np.asarray(env.background(self.canvas), dtype=np.float32)
+
+    name = property(lambda self: self.env.name)
+    state_size = property(lambda self: self.env.state_size)
+    default_params = property(lambda self: self.env.default_params)
+
+    def action_space(self, params=None):
+        return self.env.action_space(params)
+
+    def observation_space(self, params=None) -> spaces.Box:
+        shape = (self.frame_stack, self.image_size, self.image_size)
+        return spaces.Box(0, 255, shape, jnp.uint8)
+
+    def true_state(self, state: PixelState) -> jax.Array:
+        """float32[state_size] true state of the current frame."""
+        return self.env.true_state(state.env_state)
+
+    def render(self, env_state) -> jax.Array:
+        """One frame of the wrapped env's state: uint8[H, W]."""
+        frame = render.to_uint8(self.env.draw(env_state, self.canvas, self._background))
+        # Materialise the uint8 frame: otherwise XLA fuses the drawing into each slot of
+        # the frame stack that reads it, keeping float32 [H, W] layers in memory or drawing twice.
+        return jax.lax.optimization_barrier(frame)
+
+    def reset(self, key: chex.PRNGKey, params=None) -> tuple[jax.Array, PixelState]:
+        """-> (obs uint8[L, H, W], state); the stack holds L copies of the first frame."""
+        _, env_state = self.env.reset(key, params)
+        frame = self.render(env_state)
+        frames = jnp.broadcast_to(frame, (self.frame_stack, *frame.shape))
+        return frames, PixelState(env_state, frames)
+
+    def step(self, key: chex.PRNGKey, state: PixelState, action, params=None):
+        """As `Env.step`, with obs uint8[L, H, W]."""
+        _, env_state, reward, terminated, truncated, info = self.env.step(
+            key, state.env_state, action, params
+        )
+        frame = self.render(env_state)
+        frames = push_frame(state.frames, frame, jnp.logical_or(terminated, truncated))
+        return frames, PixelState(env_state, frames), reward, terminated, truncated, info

@@ -1,0 +1,103 @@
+"""Look at what the agent sees: a contact sheet (and optionally a GIF) of an episode's frames.
+
+    python -m envs.show --env cartpole --out cartpole.png          # contact sheet, PNG
+    python -m envs.show --env pendulum --out pendulum.png --gif    # and pendulum.gif
+    python -m envs.show --env all --out envs.png                   # one frame of each env
+
+Actions are uniformly random. Each tile is the newest frame of the observation's stack,
+enlarged with nearest-neighbour sampling so the pixels stay visible, with its step number.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+import jax
+import numpy as np
+from PIL import Image, ImageDraw
+
+import envs
+
+LABEL_PX = 12
+GAP = 2
+
+
+def episode_frames(env, seed: int, max_steps: int) -> np.ndarray:
+    """Newest frame at reset and after each step of one random episode -> uint8[T, H, W]."""
+    key = jax.random.key(seed)
+    key, k = jax.random.split(key)
+    obs, state = jax.jit(env.reset)(k)
+    step = jax.jit(env.step)
+    space = env.action_space(env.default_params)
+    frames = [np.asarray(obs[-1])]
+    for _ in range(max_steps):
+        key, k_act, k_step = jax.random.split(key, 3)
+        obs, state, _, terminated, truncated, _ = step(k_step, state, space.sample(k_act))
+        if terminated or truncated:  # obs is already the next episode's first frame
+            break
+        frames.append(np.asarray(obs[-1]))
+    return np.stack(frames)
+
+
+def contact_sheet(tiles: np.ndarray, labels: list[str], scale: int, cols: int) -> Image.Image:
+    """uint8[N, H, W] tiles -> one grey image, `cols` tiles a row, each labelled below."""
+    n, h, w = tiles.shape
+    cols = min(cols, n)
+    rows = -(-n // cols)
+    th, tw = h * scale, w * scale
+    sheet = Image.new("L", (cols * (tw + GAP) + GAP, rows * (th + LABEL_PX + GAP) + GAP), 96)
+    draw = ImageDraw.Draw(sheet)
+    for i, (tile, label) in enumerate(zip(tiles, labels)):
+        x = GAP + (i % cols) * (tw + GAP)
+        y = GAP + (i // cols) * (th + LABEL_PX + GAP)
+        sheet.paste(Image.fromarray(tile).resize((tw, th), Image.NEAREST), (x, y))
+        draw.text((x + 2, y + th), label, fill=255)
+    return sheet
+
+
+def write_gif(frames: np.ndarray, path: Path, scale: int, ms: int = 50) -> None:
+    big = [Image.fromarray(f).resize((f.shape[1] * scale, f.shape[0] * scale), Image.NEAREST) for f in frames]
+    big[0].save(path, save_all=True, append_images=big[1:], duration=ms, loop=0)
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(prog="python -m envs.show", description=__doc__.split("\n")[0])
+    p.add_argument("--env", required=True, help=f"one of {', '.join(envs.names())}, or all")
+    p.add_argument("--out", required=True, help="PNG file to write")
+    p.add_argument("--gif", nargs="?", const="", default=None, help="also write a GIF (default: OUT with .gif)")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--steps", type=int, default=200, help="longest episode shown")
+    p.add_argument("--max-tiles", type=int, default=32, help="frames on the sheet, evenly spaced")
+    p.add_argument("--cols", type=int, default=8)
+    p.add_argument("--scale", type=int, default=3, help="pixel enlargement")
+    p.add_argument("--image-size", type=int, default=64)
+    a = p.parse_args(argv)
+    out = Path(a.out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    names = envs.names() if a.env == "all" else [a.env]
+    try:
+        built = [envs.make(n, image_size=a.image_size, frame_stack=1) for n in names]
+    except ValueError as e:
+        p.error(str(e))
+
+    if a.env == "all":  # one frame, a few steps into a random episode, of each env
+        tiles = np.stack([episode_frames(env, a.seed, 8)[-1] for env in built])
+        contact_sheet(tiles, names, a.scale, len(names)).save(out)
+        print(f"wrote {out}")
+        return 0
+
+    frames = episode_frames(built[0], a.seed, a.steps)
+    idx = np.unique(np.linspace(0, len(frames) - 1, min(a.max_tiles, len(frames))).round().astype(int))
+    contact_sheet(frames[idx], [f"t={i}" for i in idx], a.scale, a.cols).save(out)
+    print(f"wrote {out} ({len(frames)} frames, {len(idx)} shown)")
+    if a.gif is not None:
+        gif = Path(a.gif) if a.gif else out.with_suffix(".gif")
+        write_gif(frames, gif, a.scale)
+        print(f"wrote {gif}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,168 @@
+"""The SDF rasteriser against geometry, and each env's drawing against hand computations."""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import envs
+from envs import acrobot, render
+
+XS, YS = render.Canvas(64, (0.0, 0.0), 1.0).grid()
+
+
+def test_rect_coverage_is_the_exact_area():
+    alpha = render.rect_coverage(XS, YS, 30.3, 20.8, 5.5, 3.25)
+    assert float(alpha.sum()) == pytest.approx(4 * 5.5 * 3.25, rel=1e-6)
+
+
+def test_circle_coverage_area():
+    alpha = render.coverage(render.sd_circle(XS, YS, 20.3, 30.7, 7.0))
+    assert float(alpha.sum()) == pytest.approx(np.pi * 49, rel=0.01)
+
+
+def test_capsule_coverage_area():
+    a, b, r = (10.2, 12.9), (40.6, 30.1), 2.5
+    length = np.hypot(b[0] - a[0], b[1] - a[1])
+    alpha = render.coverage(render.sd_capsule(XS, YS, *a, *b, r))
+    assert float(alpha.sum()) == pytest.approx(2 * r * length + np.pi * r * r, rel=0.01)
+
+
+def test_oriented_box_area_and_axis():
+    angle = 0.5
+    ux, uy = np.cos(angle), np.sin(angle)
+    alpha = np.asarray(render.coverage(render.sd_box(XS, YS, 32.0, 31.0, 12.0, 3.0, ux, uy)))
+    assert alpha.sum() == pytest.approx(4 * 12 * 3, rel=0.02)
+    # The principal axis of the covered pixels is the box's width axis.
+    ys, xs = np.nonzero(alpha)
+    w = alpha[ys, xs]
+    cov = np.cov(np.stack([xs + 0.5, ys + 0.5]), aweights=w)
+    evals, evecs = np.linalg.eigh(cov)
+    major = evecs[:, -1]
+    assert abs(major @ [ux, uy]) == pytest.approx(1.0, abs=1e-3)
+
+
+def test_sub_pixel_moves_change_the_image():
+    a = render.to_uint8(render.coverage(render.sd_circle(XS, YS, 20.0, 20.0, 3.0)))
+    b = render.to_uint8(render.coverage(render.sd_circle(XS, YS, 20.1, 20.0, 3.0)))
+    assert np.abs(np.asarray(a, int) - np.asarray(b, int)).sum() > 20
+
+
+def test_to_uint8_rounds_and_clips():
+    out = render.to_uint8(jnp.array([-0.5, 0.0, 0.5, 1.0, 2.0]))
+    np.testing.assert_array_equal(out, [0, 0, 128, 255, 255])
+
+
+def test_canvas_maps_world_to_pixels():
+    c = render.Canvas(64, center=(1.0, 2.0), half_extent=4.0)
+    assert c.scale == 8.0
+    assert c.to_px(1.0, 2.0) == (32.0, 32.0)
+    assert c.to_px(2.0, 3.0) == (40.0, 24.0)  # world y up, rows down
+    assert c.radius_px(0.01) == 0.75  # thin parts keep MIN_WIDTH_PX
+
+
+# ---- the envs' drawings ----------------------------------------------------------------
+
+
+def _ink(env, env_state):
+    """Where a frame differs from the static background: float[H, W] weights."""
+    frame = np.asarray(env.render(env_state), float)
+    background = np.asarray(render.to_uint8(jnp.asarray(env._background)), float)
+    return np.abs(frame - background)
+
+
+def _centroid(w):
+    ys, xs = np.indices(w.shape) + 0.5
+    return (w * xs).sum() / w.sum(), (w * ys).sum() / w.sum()
+
+
+def test_cartpole_cart_follows_x():
+    env = envs.make("cartpole")
+    _, state = env.reset(jax.random.key(0))
+    upright = state.env_state.replace(theta=jnp.float32(0.0))
+    cols = [_centroid(_ink(env, upright.replace(x=jnp.float32(x))))[0] for x in (-1.5, 0.0, 1.0)]
+    scale = 64 / 5.2  # pixels per metre of the 5.2 m wide view
+    np.testing.assert_allclose(np.diff(cols), [1.5 * scale, 1.0 * scale], atol=0.05)
+    assert cols[1] == pytest.approx(32.0, abs=0.05)  # x = 0 at the centre, by symmetry
+
+
+def test_cartpole_pole_leans_with_theta():
+    env = envs.make("cartpole")
+    _, state = env.reset(jax.random.key(0))
+    s = state.env_state.replace(x=jnp.float32(0.0))
+    # Rows above the cart's top (y = 0.125 m, row 36) hold only the pole.
+    left, right = (_centroid(_ink(env, s.replace(theta=jnp.float32(t)))[:35])[0] for t in (-0.2, 0.2))
+    # Its part above row 35 runs from about 0.15 m to 1 m out: mean 0.57 m, 0.57 sin(0.2) m across.
+    offset = 0.57 * np.sin(0.2) * 64 / 5.2
+    assert left == pytest.approx(32.0 - offset, abs=0.3) and right == pytest.approx(32.0 + offset, abs=0.3)
+
+
+@pytest.mark.parametrize("theta", [0.0, 0.7, 2.0, -2.6])
+def test_pendulum_rod_points_along_theta(theta):
+    env = envs.make("pendulum")
+    _, state = env.reset(jax.random.key(0))
+    cx, cy = _centroid(_ink(env, state.env_state.replace(theta=jnp.float32(theta))))
+    # Upright at theta = 0, anticlockwise with theta: tip at (-sin, cos) in world, rows down.
+    angle = np.arctan2(-(cx - 32.0), -(cy - 32.0))
+    assert np.angle(np.exp(1j * (angle - theta))) == pytest.approx(0.0, abs=0.03)
+
+
+def test_acrobot_draws_both_links():
+    env = envs.make("acrobot")
+    _, state = env.reset(jax.random.key(0))
+    s = state.env_state.replace(joint_angle1=jnp.float32(np.pi / 2), joint_angle2=jnp.float32(0.0))
+    w = _ink(env, s)  # both links straight out to the right: a horizontal bar from the pivot
+    scale = 64 / 4.4
+    cx, cy = _centroid(w)
+    # Link 1 (centre 0.5 m) and link 2 (centre 1.5 m) weigh by their contrast to the ground.
+    ink1, ink2 = 1.0 - acrobot.LINK1, 1.0 - acrobot.LINK2
+    expected = (0.5 * ink1 + 1.5 * ink2) / (ink1 + ink2)
+    assert cx == pytest.approx(32.0 + expected * scale, abs=0.5) and cy == pytest.approx(32.0, abs=0.3)
+    assert w[31:33, 32 + int(1.9 * scale)].max() > 100  # the far end of the second link
+
+
+def test_mountaincar_car_moves_along_the_hill():
+    env = envs.make("mountaincar")
+    _, state = env.reset(jax.random.key(0))
+    scale = 64 / 1.9
+    for pos in (-1.0, -0.5, 0.3):
+        cx, cy = _centroid(_ink(env, state.env_state.replace(position=jnp.float32(pos))))
+        height, slope = 0.45 * np.sin(3 * pos) + 0.55, 1.35 * np.cos(3 * pos)
+        # The car sits about 0.05 m out along the hill's normal from its contact point.
+        nx, ny = np.array([-slope, 1.0]) / np.hypot(slope, 1.0) * 0.05
+        assert cx == pytest.approx((pos + nx + 0.3) * scale + 32.0, abs=0.5)
+        assert cy == pytest.approx((0.55 - height - ny) * scale + 32.0, abs=0.5)
+
+
+def test_thin_parts_stay_visible_at_small_sizes():
+    env = envs.make("cartpole", image_size=16)
+    _, state = env.reset(jax.random.key(0))
+    s = state.env_state.replace(theta=jnp.float32(0.15))
+    pole = _ink(env, s)[:8]  # rows above the cart
+    assert (pole.max(axis=1) > 40).sum() >= 3  # the pole shows in several rows
+
+
+# ---- the frame stack -------------------------------------------------------------------
+
+
+def test_frame_stack_shifts_and_refills_on_reset():
+    env = envs.make("cartpole", image_size=24, frame_stack=3)
+    obs, state = env.reset(jax.random.key(0))
+    assert obs.shape == (3, 24, 24) and obs.dtype == jnp.uint8
+    assert all(np.array_equal(obs[0], obs[i]) for i in range(3))
+    np.testing.assert_array_equal(obs[-1], env.render(state.env_state))
+    step = jax.jit(env.step)
+    for t in range(3):
+        new, state, *_ = step(jax.random.key(t + 1), state, 1)
+        np.testing.assert_array_equal(new[:-1], obs[1:])
+        np.testing.assert_array_equal(new[-1], env.render(state.env_state))
+        assert not np.array_equal(new[-1], obs[-1])
+        obs = new
+    falling = state.replace(env_state=state.env_state.replace(theta=jnp.float32(0.25)))
+    obs, state, _, terminated, *_ = step(jax.random.key(9), falling, 1)
+    assert bool(terminated)
+    first = env.render(state.env_state)
+    assert all(np.array_equal(obs[i], first) for i in range(3))
+    np.testing.assert_array_equal(env.true_state(state), env.env.true_state(state.env_state))

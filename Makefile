@@ -16,6 +16,10 @@ $(STAMP): pyproject.toml
 test: setup
 	$(BIN)/python -m pytest
 
+# CartPole from 36x36 pixels, PSRL-0, 8 seeds in one program: about 4 minutes on 2 CPU cores.
+train: setup
+	$(BIN)/python -m psrl_jax.train --env cartpole --config configs/cartpole-small.yaml --k 0 --seeds 8 --out runs/make-train
+
 show: setup
 	$(BIN)/python -m envs.show --env all --out docs/envs.png
 

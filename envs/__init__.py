@@ -20,6 +20,7 @@ REGISTRY = {
     "acrobot": "envs.acrobot:Acrobot",
     "mountaincar": "envs.mountaincar:MountainCar",
     "pendulum": "envs.pendulum:Pendulum",
+    "reacher": "envs.reacher:Reacher",
 }
 OPTIONS = {"image_size": 64, "frame_stack": 4, "pixels": True}
 MIN_IMAGE_SIZE = 8

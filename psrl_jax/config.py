@@ -1,0 +1,238 @@
+"""Run configuration: one flat, frozen dataclass, read from YAML, overridden, validated.
+
+Every check lives here and runs before anything is compiled, so a bad value fails with a
+one-line `ConfigError` naming the key and what is allowed. `HParams` holds the values a
+sweep may vary: they enter `train` as traced arrays, so many agents share one program.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import difflib
+from pathlib import Path
+from typing import Any
+
+import jax.numpy as jnp
+import yaml
+from flax import struct
+
+from psrl_jax.methods import METHODS
+
+ALGOS = ("ddqn", "ppo")
+# The paper's algorithm per env: DDQN where actions are few, PPO where they are continuous.
+DEFAULT_ALGO = {"cartpole": "ddqn", "acrobot": "ddqn", "mountaincar": "ddqn",
+                "pendulum": "ppo", "cartpole-continuous": "ppo", "reacher": "ppo"}
+CONFIG_DIR = Path(__file__).resolve().parent.parent / "configs"
+
+
+class ConfigError(ValueError):
+    """A bad configuration value; the message names the key and the allowed values."""
+
+
+def _field(default, low=None, high=None, choices=None, doc=""):
+    return dataclasses.field(default=default, metadata={"low": low, "high": high, "choices": choices, "doc": doc})
+
+
+@dataclasses.dataclass(frozen=True)
+class Config:
+    env: str = _field("cartpole", doc="environment name (envs.names())")
+    method: str = _field("psrl", choices=tuple(METHODS), doc="psrl, e2e, e2e-bottleneck or true-state")
+    algo: str = _field("ddqn", choices=ALGOS, doc="ddqn (discrete actions) or ppo")
+    image_size: int = _field(64, low=8, doc="frame height = width, pixels")
+    frame_stack: int = _field(4, low=1, doc="frames per observation")
+    # budget and evaluation
+    total_steps: int = _field(200_000, low=1, doc="env steps per agent")
+    num_envs: int = _field(16, low=1, doc="parallel envs per agent")
+    num_evals: int = _field(10, low=1, doc="evaluations during training (the last at the end)")
+    eval_envs: int = _field(16, low=1, doc="held-out episodes per evaluation")
+    # PSRL and shared hyperparameters (the traced ones are in HParams)
+    k: int = _field(0, low=0, doc="latent features h used (0..k_max)")
+    k_max: int = _field(4, low=0, doc="width of the latent head; K is masked to its first k")
+    beta: float = _field(1.0, low=0.0, doc="weight of the supervised loss on g")
+    lr: float = _field(2.5e-4, low=0.0, doc="Adam learning rate", high=1.0)
+    gamma: float = _field(0.99, low=0.0, high=1.0, doc="discount")
+    max_grad_norm: float = _field(10.0, low=0.0, doc="global-norm gradient clipping")
+    reward_scale: float = _field(1.0, low=0.0, doc="rewards are multiplied by this for learning")
+    # network
+    conv: tuple = _field(((32, 8, 4), (64, 4, 2), (64, 3, 1)), doc="CNN layers as (channels, kernel, stride)")
+    hidden: int = _field(256, low=1, doc="width of the encoder's dense layer and of the heads")
+    state_scale: tuple = _field((), doc="per-dimension scale of s: g predicts s / state_scale (default 1)")
+    # DDQN
+    buffer_size: int = _field(50_000, low=1, doc="replay capacity in transitions, per agent")
+    batch_size: int = _field(128, low=1, doc="replay minibatch")
+    learning_starts: int = _field(5_000, low=0, doc="env steps before the first update")
+    train_every: int = _field(1, low=1, doc="vector env steps between gradient steps")
+    target_every: int = _field(1_000, low=1, doc="env steps between target-network copies")
+    eps_start: float = _field(1.0, low=0.0, high=1.0, doc="initial exploration rate")
+    eps_end: float = _field(0.05, low=0.0, high=1.0, doc="final exploration rate")
+    eps_decay_steps: int = _field(50_000, low=1, doc="env steps of the linear epsilon decay")
+    # PPO
+    rollout_len: int = _field(128, low=1, doc="steps per env per rollout")
+    epochs: int = _field(4, low=1, doc="passes over each rollout")
+    minibatches: int = _field(4, low=1, doc="minibatches per epoch")
+    gae_lambda: float = _field(0.95, low=0.0, high=1.0, doc="GAE lambda")
+    clip: float = _field(0.2, low=0.0, doc="PPO ratio clip")
+    ent_coef: float = _field(0.01, low=0.0, doc="entropy bonus")
+    vf_coef: float = _field(0.5, low=0.0, doc="value-loss weight")
+
+    def replace(self, **changes) -> "Config":
+        return dataclasses.replace(self, **changes)
+
+
+FIELDS = {f.name: f for f in dataclasses.fields(Config)}
+
+
+@struct.dataclass
+class HParams:
+    """Traced hyperparameters of one agent (scalars; a sweep stacks them on a leading axis)."""
+
+    k: jnp.ndarray  # int32
+    beta: jnp.ndarray
+    lr: jnp.ndarray
+    gamma: jnp.ndarray
+    eps_end: jnp.ndarray
+    eps_decay_steps: jnp.ndarray
+    ent_coef: jnp.ndarray
+    clip: jnp.ndarray
+
+    @classmethod
+    def from_config(cls, config: Config, **overrides) -> "HParams":
+        values = {name: overrides.get(name, getattr(config, name)) for name in cls.__dataclass_fields__}
+        if not METHODS[config.method].supervised:
+            values["beta"] = 0.0
+        dtype = {"k": jnp.int32}
+        return cls(**{n: jnp.asarray(v, dtype.get(n, jnp.float32)) for n, v in values.items()})
+
+
+def _suggest(key: str) -> str:
+    close = difflib.get_close_matches(key, FIELDS, n=1)
+    return f" (did you mean {close[0]!r}?)" if close else ""
+
+
+def _coerce(key: str, value: Any) -> Any:
+    """Convert a YAML/CLI value to the field's type, or raise ConfigError."""
+    if key not in FIELDS:
+        raise ConfigError(f"unknown config key {key!r}{_suggest(key)}; valid keys: {', '.join(FIELDS)}")
+    kind = type(FIELDS[key].default)
+    if kind is tuple:
+        if not isinstance(value, (list, tuple)):
+            raise ConfigError(f"config key {key!r} must be a list, got {value!r}")
+        return tuple(tuple(v) if isinstance(v, (list, tuple)) else v for v in value)
+    if kind is float and isinstance(value, int) and not isinstance(value, bool):
+        return float(value)
+    if kind is int and isinstance(value, float) and value.is_integer():
+        return int(value)
+    if not isinstance(value, kind) or isinstance(value, bool) != (kind is bool):
+        raise ConfigError(f"config key {key!r} must be {kind.__name__}, got {value!r}")
+    return value
+
+
+def load_yaml(path: str | Path) -> dict:
+    path = Path(path)
+    if not path.is_file():
+        raise ConfigError(f"config file {str(path)!r} not found")
+    data = yaml.safe_load(path.read_text()) or {}
+    if not isinstance(data, dict):
+        raise ConfigError(f"config file {str(path)!r} must hold a mapping of keys to values")
+    return data
+
+
+def parse_overrides(items: list[str]) -> dict:
+    """['lr=1e-3', 'conv=[[16,8,4]]'] -> {'lr': 0.001, 'conv': [[16, 8, 4]]} (values read as YAML)."""
+    out = {}
+    for item in items:
+        key, sep, text = item.partition("=")
+        if not sep or not key:
+            raise ConfigError(f"--set expects key=value, got {item!r}")
+        value = yaml.safe_load(text)
+        if isinstance(value, str):  # YAML reads 5e-4 (no dot) as a string
+            try:
+                value = float(value)
+            except ValueError:
+                pass
+        out[key.strip()] = value
+    return out
+
+
+def env_config_path(env: str) -> Path:
+    return CONFIG_DIR / f"{env}.yaml"
+
+
+def make_config(env: str | None = None, config_file: str | None = None, overrides: dict | None = None) -> Config:
+    """Defaults < configs/<env>.yaml (or `config_file`) < overrides, validated."""
+    values: dict = {}
+    if config_file is not None:
+        values.update(load_yaml(config_file))
+    elif env is not None and env_config_path(env).is_file():
+        values.update(load_yaml(env_config_path(env)))
+    if env is not None:
+        values["env"] = env
+    values.update(overrides or {})
+    values.setdefault("algo", DEFAULT_ALGO.get(values.get("env", Config.env), "ppo"))
+    config = Config(**{k: _coerce(k, v) for k, v in values.items()})
+    validate(config)
+    return config
+
+
+def conv_output_size(size: int, conv) -> int:
+    """Side of the CNN's last feature map for a `size` x `size` input (VALID padding)."""
+    for _, kernel, stride in conv:
+        size = (size - kernel) // stride + 1
+    return size
+
+
+def validate(config: Config) -> None:
+    """Raise ConfigError for the first bad value, naming the key and the allowed range."""
+    import envs  # envs know nothing of training; the config only asks the registry for names
+
+    for name, f in FIELDS.items():
+        value = getattr(config, name)
+        low, high, choices = f.metadata["low"], f.metadata["high"], f.metadata["choices"]
+        if choices and value not in choices:
+            raise ConfigError(f"{name} must be one of {', '.join(choices)}; got {value!r}")
+        if low is not None and value < low or high is not None and value > high:
+            rng = f">= {low}" if high is None else f"in [{low}, {high}]"
+            raise ConfigError(f"{name} must be {rng}; got {value!r}")
+    if config.env not in envs.REGISTRY:
+        raise ConfigError(f"unknown env {config.env!r}; valid envs: {', '.join(envs.REGISTRY)}")
+    env = envs.make(config.env, pixels=False)
+    discrete = hasattr(env.action_space(), "n")
+    if config.algo == "ddqn" and not discrete:
+        raise ConfigError(f"algo ddqn needs discrete actions; {config.env} has continuous ones: use algo ppo")
+    if config.state_scale and len(config.state_scale) != env.state_size:
+        raise ConfigError(f"state_scale must have {env.state_size} entries for {config.env} "
+                          f"(its true-state size); got {len(config.state_scale)}")
+    if any(not isinstance(v, (int, float)) or v <= 0 for v in config.state_scale):
+        raise ConfigError(f"state_scale entries must be numbers > 0; got {list(config.state_scale)}")
+    if config.k > config.k_max:
+        raise ConfigError(f"k must be in [0, k_max={config.k_max}]; got {config.k}")
+    if not config.conv or any(len(layer) != 3 or min(layer) < 1 for layer in config.conv):
+        raise ConfigError(f"conv must be a non-empty list of (channels, kernel, stride) >= 1; got {config.conv!r}")
+    if conv_output_size(config.image_size, config.conv) < 1:
+        smallest = next(s for s in range(1, 4096) if conv_output_size(s, config.conv) >= 1)
+        raise ConfigError(f"image_size {config.image_size} is too small for conv {list(config.conv)}; "
+                          f"use image_size >= {smallest} or a smaller CNN")
+    if config.algo == "ddqn":
+        if config.batch_size > config.buffer_size:
+            raise ConfigError(f"batch_size ({config.batch_size}) must be <= buffer_size ({config.buffer_size})")
+        if config.buffer_size < 2 * config.num_envs:
+            raise ConfigError(f"buffer_size must be >= 2 * num_envs = {2 * config.num_envs}")
+    if config.algo == "ppo" and (config.num_envs * config.rollout_len) % config.minibatches:
+        raise ConfigError(f"minibatches ({config.minibatches}) must divide num_envs * rollout_len "
+                          f"({config.num_envs * config.rollout_len})")
+    if config.algo == "ppo":
+        needed, what = config.num_envs * config.rollout_len * config.num_evals, "num_envs x rollout_len x num_evals"
+    else:
+        needed = config.learning_starts + config.num_envs * config.train_every * config.num_evals
+        what = "learning_starts + num_envs x train_every x num_evals"
+    if config.total_steps < needed:
+        raise ConfigError(f"total_steps ({config.total_steps}) must be >= {needed} ({what})")
+
+
+def to_dict(config: Config) -> dict:
+    """Plain YAML-ready values (tuples as lists)."""
+
+    def plain(v):
+        return [plain(x) for x in v] if isinstance(v, tuple) else v
+
+    return {k: plain(v) for k, v in dataclasses.asdict(config).items()}

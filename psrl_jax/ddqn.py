@@ -1,0 +1,117 @@
+"""Double DQN with PSRL-K, from pixels: one jitted `lax.scan`, vmappable over agents.
+
+make_train(config)(key, hparams) -> (TrainState, metrics). Each agent steps `num_envs`
+envs with epsilon-greedy actions, keeps a replay buffer of frame stacks on the device
+(flashbax), and after `train_every` vector steps takes one gradient step on
+    ddqn_loss + beta * supervised_loss(g(o), s / state_scale),
+copying the online network to the target every `target_every` env steps. The buffer is
+first filled with `learning_starts` steps of uniformly random actions.
+"""
+
+from __future__ import annotations
+
+import flashbax as fbx
+import jax
+import jax.numpy as jnp
+import optax
+
+import envs
+from psrl_jax import losses
+from psrl_jax.config import Config
+from psrl_jax.evaluate import make_evaluate
+from psrl_jax.loop import make_loop
+from psrl_jax.methods import METHODS
+from psrl_jax.networks import QNetwork, Torso
+from psrl_jax.train_state import TrainState
+
+
+def budget(config: Config) -> dict:
+    """Static loop sizes derived from the config (env steps per agent)."""
+    prefill = -(-config.learning_starts // config.num_envs)
+    per_update = config.num_envs * config.train_every
+    updates_per_eval = (config.total_steps - prefill * config.num_envs) // (per_update * config.num_evals)
+    return {"prefill_iters": prefill, "updates_per_eval": max(updates_per_eval, 1),
+            "target_period": max(1, config.target_every // per_update)}
+
+
+def make_train(config: Config, progress=None):
+    method = METHODS[config.method]
+    env = envs.make(config.env, image_size=config.image_size, frame_stack=config.frame_stack, pixels=method.pixels)
+    num_actions = env.action_space().n
+    state_scale = tuple(config.state_scale or (1.0,) * env.state_size)
+    scale = jnp.asarray(state_scale, jnp.float32)
+    net = QNetwork(Torso(method, env.state_size, config.k_max, config.conv, config.hidden, state_scale), num_actions)
+    E = config.num_envs
+    sizes = budget(config)
+    buffer = fbx.make_flat_buffer(max_length=config.buffer_size, min_length=config.batch_size,
+                                  sample_batch_size=config.batch_size, add_sequences=False, add_batch_size=E)
+
+    def optimizer(hp):
+        return optax.chain(optax.clip_by_global_norm(config.max_grad_norm), optax.adam(hp.lr))
+
+    def epsilon(hp, env_steps):
+        frac = jnp.clip(env_steps / hp.eps_decay_steps, 0.0, 1.0)
+        return config.eps_start + frac * (hp.eps_end - config.eps_start)
+
+    def env_step(ts: TrainState, hp, eps):
+        """One step of the E envs with epsilon-greedy actions; the transition goes to the buffer."""
+        key, k_explore, k_random, k_env = jax.random.split(ts.key, 4)
+        q = net.apply(ts.params, ts.obs, hp.k)["q"]
+        explore = jax.random.uniform(k_explore, (E,)) < eps
+        action = jnp.where(explore, jax.random.randint(k_random, (E,), 0, num_actions), jnp.argmax(q, -1))
+        s = jax.vmap(env.true_state)(ts.env_state)  # the state behind the current frames
+        obs, env_state, reward, terminated, truncated, _ = jax.vmap(env.step)(
+            jax.random.split(k_env, E), ts.env_state, action)
+        transition = {"obs": ts.obs, "action": action, "reward": reward * config.reward_scale,
+                      "terminated": terminated, "truncated": truncated, "state": s}
+        ret = ts.episode_return + reward
+        done = jnp.logical_or(terminated, truncated)
+        ts = ts.replace(obs=obs, env_state=env_state, buffer=buffer.add(ts.buffer, transition), key=key,
+                        env_steps=ts.env_steps + E, episode_return=jnp.where(done, 0.0, ret))
+        return ts, (jnp.sum(jnp.where(done, ret, 0.0)), jnp.sum(done))
+
+    def loss_fn(params, first, q_next_online, q_next_target, hp):
+        out = net.apply(params, first["obs"], hp.k)
+        # A truncated step's next frames belong to the next episode: leave it out.
+        mask = 1.0 - jnp.logical_and(first["truncated"], ~first["terminated"])
+        rl = losses.ddqn_loss(out["q"], q_next_online, q_next_target, first["action"], first["reward"],
+                              first["terminated"], hp.gamma, mask)
+        sup = losses.supervised_loss(out["state"], first["state"] / scale)
+        return losses.psrl_loss(rl, sup, hp.beta)
+
+    def update(ts: TrainState, hp):
+        eps = epsilon(hp, ts.env_steps)
+        ts, (ret_sum, ended) = jax.lax.scan(lambda t, _: env_step(t, hp, eps), ts, None, config.train_every)
+        key, k_sample = jax.random.split(ts.key)
+        batch = buffer.sample(ts.buffer, k_sample).experience
+        # Next-state values need no gradient: two forward passes outside the loss.
+        q_next_online = net.apply(ts.params, batch.second["obs"], hp.k)["q"]
+        q_next_target = net.apply(ts.target_params, batch.second["obs"], hp.k)["q"]
+        grads, aux = jax.grad(loss_fn, has_aux=True)(ts.params, batch.first, q_next_online, q_next_target, hp)
+        updates, opt_state = optimizer(hp).update(grads, ts.opt_state, ts.params)
+        params = optax.apply_updates(ts.params, updates)
+        copy = (ts.updates + 1) % sizes["target_period"] == 0
+        target = jax.tree.map(lambda p, t: jnp.where(copy, p, t), params, ts.target_params)
+        ts = ts.replace(params=params, target_params=target, opt_state=opt_state, key=key, updates=ts.updates + 1)
+        aux = {f"train_{k}": v for k, v in aux.items() if k != "state_mse_dims"}
+        return ts, {**aux, "epsilon": eps, "ret_sum": jnp.sum(ret_sum), "ended": jnp.sum(ended)}
+
+    def init(key, hp):
+        k_env, k_net, key = jax.random.split(key, 3)
+        obs, env_state = jax.vmap(env.reset)(jax.random.split(k_env, E))
+        params = net.init(k_net, obs[:1], hp.k)
+        example = {"obs": obs[0], "action": jnp.int32(0), "reward": jnp.float32(0), "terminated": jnp.bool_(False),
+                   "truncated": jnp.bool_(False), "state": jnp.zeros(env.state_size, jnp.float32)}
+        ts = TrainState(params=params, target_params=params, opt_state=optimizer(hp).init(params),
+                        env_state=env_state, obs=obs, buffer=buffer.init(example), key=key,
+                        env_steps=jnp.int32(0), updates=jnp.int32(0), episode_return=jnp.zeros(E))
+        # Fill the buffer with random actions (epsilon = 1) before learning starts.
+        ts, _ = jax.lax.scan(lambda t, _: env_step(t, hp, 1.0), ts, None, sizes["prefill_iters"])
+        return ts
+
+    def act(params, obs, hp):
+        out = net.apply(params, obs, hp.k)
+        return jnp.argmax(out["q"], -1), out["state"]
+
+    evaluate = make_evaluate(env, act, config.eval_envs, scale, method.bottleneck)
+    return make_loop(init, update, sizes["updates_per_eval"], evaluate, config.num_evals, progress)

@@ -1,0 +1,53 @@
+"""Evaluation on held-out episodes: mean return and the state predictor's test error."""
+
+from __future__ import annotations
+
+from typing import Callable
+
+import jax
+import jax.numpy as jnp
+
+
+def make_evaluate(env, act: Callable, episodes: int, state_scale, has_state_head: bool):
+    """Build evaluate(params, hparams, key) -> metrics for `episodes` fresh episodes.
+
+    act(params, obs[B, ...], hparams) -> (env action [B, ...], state prediction f32[B, n] in
+    units of s / state_scale). Each episode runs until it ends (at most the env's episode
+    length); the loop stops when every episode has ended, and steps after an episode's
+    end are masked out.
+    Metrics: "return" f32[] (mean over episodes), and, for methods with a state head,
+    "state_mse" f32[] and "state_mse_dims" f32[n], the mean squared error of g(o) against s
+    in raw units over every step of the episodes (NaN for methods without g).
+    """
+    max_steps = int(env.default_params.max_steps_in_episode)
+    scale = jnp.asarray(state_scale, jnp.float32)
+
+    def evaluate(params, hparams, key):
+        key, k_reset = jax.random.split(key)
+        obs, state = jax.vmap(env.reset)(jax.random.split(k_reset, episodes))
+
+        def step(carry):
+            t, key, obs, state, alive, ret, sq_err, steps = carry
+            key, k_env = jax.random.split(key)
+            action, pred = act(params, obs, hparams)
+            s = jax.vmap(env.true_state)(state)
+            sq_err = sq_err + alive[:, None] * jnp.square(pred * scale - s)
+            obs, state, reward, terminated, truncated, _ = jax.vmap(env.step)(
+                jax.random.split(k_env, episodes), state, action)
+            ret = ret + alive * reward
+            steps = steps + alive
+            alive = alive * (1.0 - jnp.logical_or(terminated, truncated))
+            return t + 1, key, obs, state, alive, ret, sq_err, steps
+
+        def running(carry):  # stop once every episode has ended
+            return jnp.logical_and(carry[0] < max_steps, jnp.any(carry[4] > 0))
+
+        zeros = jnp.zeros(episodes)
+        init = (0, key, obs, state, jnp.ones(episodes), zeros, jnp.zeros((episodes, env.state_size)), zeros)
+        _, _, _, _, _, ret, sq_err, steps = jax.lax.while_loop(running, step, init)
+        dims = jnp.sum(sq_err, axis=0) / jnp.sum(steps)
+        if not has_state_head:
+            dims = jnp.full_like(dims, jnp.nan)
+        return {"return": jnp.mean(ret), "state_mse": jnp.mean(dims), "state_mse_dims": dims}
+
+    return evaluate

@@ -1,0 +1,142 @@
+"""Flax networks: a CNN encoder of uint8 frame stacks, the PSRL bottleneck, and the heads.
+
+    obs --Encoder--> f --Dense--> g (n: the predicted state, in units of s / state_scale)
+                       \\-Dense--> h (k_max latent features, masked to the first k)
+    heads read z = [g, h] (psrl, e2e-bottleneck), z = f (e2e) or z = s / state_scale (true-state)
+
+`k` is an argument, not a module attribute, so it can be a traced value: PSRL-0 ... PSRL-k_max
+share one set of shapes and one compiled program.
+"""
+
+from __future__ import annotations
+
+from typing import Sequence
+
+import flax.linen as nn
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from psrl_jax.methods import Method
+
+
+def _init(scale: float):
+    """Weights of std scale / sqrt(fan_in), like orthogonal(scale) in size. Not orthogonal
+    itself: jaxlib's batched QR, which it needs under vmap, deadlocks on a 2-thread CPU."""
+    return nn.initializers.variance_scaling(scale * scale, "fan_in", "normal")
+
+
+def _dense(features: int, scale: float = np.sqrt(2)) -> nn.Dense:
+    return nn.Dense(features, kernel_init=_init(scale), bias_init=nn.initializers.zeros)
+
+
+def im2col_conv(x, kernel, stride: int):
+    """VALID convolution as strided slices and one matrix product.
+
+    x f32[B, H, W, C], kernel f32[k, k, C, F] -> f32[B, H', W', F], equal to
+    `lax.conv_general_dilated`. XLA's CPU backend runs convolution gradients inside a
+    `while` loop (our training scan) about ten times slower than slices and a dot.
+    """
+    k = kernel.shape[0]
+    oh, ow = (x.shape[-3] - k) // stride + 1, (x.shape[-2] - k) // stride + 1
+    cols = [x[..., i: i + stride * (oh - 1) + 1: stride, j: j + stride * (ow - 1) + 1: stride, :]
+            for i in range(k) for j in range(k)]
+    return jnp.concatenate(cols, axis=-1) @ kernel.reshape(-1, kernel.shape[-1])
+
+
+class Conv(nn.Module):
+    """A VALID, strided 2-D convolution of NHWC inputs; kernel [k, k, C, F] and bias [F]."""
+
+    features: int
+    kernel_size: int
+    stride: int
+    im2col: bool | None = None  # None: im2col on the CPU backend, XLA's convolution elsewhere
+
+    @nn.compact
+    def __call__(self, x):
+        kernel = self.param("kernel", _init(np.sqrt(2)),
+                            (self.kernel_size, self.kernel_size, x.shape[-1], self.features))
+        bias = self.param("bias", nn.initializers.zeros, (self.features,))
+        im2col = jax.default_backend() == "cpu" if self.im2col is None else self.im2col
+        if im2col:
+            y = im2col_conv(x, kernel, self.stride)
+        else:
+            y = jax.lax.conv_general_dilated(x, kernel, (self.stride,) * 2, "VALID",
+                                             dimension_numbers=("NHWC", "HWIO", "NHWC"))
+        return y + bias
+
+
+class Encoder(nn.Module):
+    """uint8[..., L, H, W] frame stack -> float32[..., hidden] features (Nature-style CNN)."""
+
+    conv: Sequence[tuple[int, int, int]]
+    hidden: int
+
+    @nn.compact
+    def __call__(self, frames):
+        x = jnp.moveaxis(frames, -3, -1).astype(jnp.float32) / 255.0  # frames become channels
+        batch = x.shape[:-3]
+        x = x.reshape(-1, *x.shape[-3:])
+        for channels, kernel, stride in self.conv:
+            x = nn.relu(Conv(channels, kernel, stride)(x))
+        x = x.reshape(*batch, -1)
+        return nn.relu(_dense(self.hidden)(x))
+
+
+class Torso(nn.Module):
+    """obs -> (z, g, h): the heads' input, the state prediction f32[n] and the latent f32[k_max]."""
+
+    method: Method
+    state_size: int
+    k_max: int
+    conv: Sequence[tuple[int, int, int]]
+    hidden: int
+    state_scale: Sequence[float]
+
+    @nn.compact
+    def __call__(self, obs, k):
+        batch = obs.shape[:-3] if self.method.pixels else obs.shape[:-1]
+        zeros_h = jnp.zeros((*batch, self.k_max))
+        if not self.method.pixels:  # the true-state baseline: the same heads on s
+            g = obs / jnp.asarray(self.state_scale, jnp.float32)
+            return g, g, zeros_h
+        f = Encoder(self.conv, self.hidden)(obs)
+        if not self.method.bottleneck:
+            return f, jnp.zeros((*batch, self.state_size)), zeros_h
+        g = _dense(self.state_size, 1.0)(f)
+        h = _dense(self.k_max, 1.0)(f) * (jnp.arange(self.k_max) < k)
+        return jnp.concatenate([g, h], axis=-1), g, h
+
+
+def _mlp(x, hidden: int, out: int, out_scale: float, activation):
+    for _ in range(2):
+        x = activation(_dense(hidden)(x))
+    return _dense(out, out_scale)(x)
+
+
+class QNetwork(nn.Module):
+    """obs, k -> {"q": f32[..., A], "state": g, "latent": h}."""
+
+    torso: Torso
+    num_actions: int
+
+    @nn.compact
+    def __call__(self, obs, k):
+        z, g, h = self.torso(obs, k)
+        return {"q": _mlp(z, self.torso.hidden, self.num_actions, 1.0, nn.relu), "state": g, "latent": h}
+
+
+class ActorCritic(nn.Module):
+    """obs, k -> {"actor": logits f32[..., A] or Gaussian mean f32[..., A], "log_std": f32[A],
+    "value": f32[...], "state": g, "latent": h}. Actor and critic share the torso."""
+
+    torso: Torso
+    action_dim: int
+
+    @nn.compact
+    def __call__(self, obs, k):
+        z, g, h = self.torso(obs, k)
+        actor = _mlp(z, self.torso.hidden, self.action_dim, 0.01, nn.tanh)
+        value = _mlp(z, self.torso.hidden, 1, 1.0, nn.tanh)[..., 0]
+        log_std = self.param("log_std", nn.initializers.zeros, (self.action_dim,))
+        return {"actor": actor, "log_std": log_std, "value": value, "state": g, "latent": h}

@@ -1,0 +1,125 @@
+"""PPO with PSRL-K, from pixels: one jitted `lax.scan`, vmappable over agents.
+
+make_train(config)(key, hparams) -> (TrainState, metrics). Each update collects a rollout
+of `rollout_len` steps from `num_envs` envs, computes GAE, and takes `epochs` passes of
+`minibatches` minibatches over it, minimising
+    ppo_loss + beta * supervised_loss(g(o), s / state_scale)
+with actor and critic on one torso. Continuous actions are a diagonal Gaussian in [-1, 1]
+units, clipped and scaled to the env's bounds; discrete ones a categorical.
+At a time-limit truncation the next frames belong to the next episode, so the last
+observation's own value stands in for the missing next value (no extra render).
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import optax
+
+import envs
+from psrl_jax import distributions, losses
+from psrl_jax.config import Config
+from psrl_jax.evaluate import make_evaluate
+from psrl_jax.loop import make_loop
+from psrl_jax.methods import METHODS
+from psrl_jax.networks import ActorCritic, Torso
+from psrl_jax.train_state import TrainState
+
+
+def budget(config: Config) -> dict:
+    """Static loop sizes derived from the config (env steps per agent)."""
+    per_update = config.num_envs * config.rollout_len
+    return {"updates_per_eval": max(config.total_steps // (per_update * config.num_evals), 1)}
+
+
+def make_train(config: Config, progress=None):
+    method = METHODS[config.method]
+    env = envs.make(config.env, image_size=config.image_size, frame_stack=config.frame_stack, pixels=method.pixels)
+    space = env.action_space()
+    discrete = hasattr(space, "n")
+    action_dim = space.n if discrete else space.shape[0]
+    state_scale = tuple(config.state_scale or (1.0,) * env.state_size)
+    scale = jnp.asarray(state_scale, jnp.float32)
+    net = ActorCritic(Torso(method, env.state_size, config.k_max, config.conv, config.hidden, state_scale), action_dim)
+    E, T = config.num_envs, config.rollout_len
+    batch_size = E * T
+    mb_size = batch_size // config.minibatches
+    sizes = budget(config)
+
+    def to_env(action):
+        return action if discrete else jnp.clip(action, -1.0, 1.0) * space.high
+
+    def optimizer(hp):
+        return optax.chain(optax.clip_by_global_norm(config.max_grad_norm), optax.adam(hp.lr, eps=1e-5))
+
+    def rollout_step(ts: TrainState, hp):
+        key, k_act, k_env = jax.random.split(ts.key, 3)
+        out = net.apply(ts.params, ts.obs, hp.k)
+        action = distributions.sample(k_act, out["actor"], out["log_std"], discrete)
+        logp = distributions.log_prob(out["actor"], out["log_std"], action, discrete)
+        s = jax.vmap(env.true_state)(ts.env_state)  # the state behind the current frames
+        obs, env_state, reward, terminated, truncated, _ = jax.vmap(env.step)(
+            jax.random.split(k_env, E), ts.env_state, to_env(action))
+        ret = ts.episode_return + reward
+        done = jnp.logical_or(terminated, truncated)
+        step = {"obs": ts.obs, "action": action, "logp": logp, "value": out["value"], "state": s,
+                "reward": reward * config.reward_scale, "terminated": terminated, "done": done,
+                "ret_sum": jnp.sum(jnp.where(done, ret, 0.0)), "ended": jnp.sum(done)}
+        ts = ts.replace(obs=obs, env_state=env_state, key=key, env_steps=ts.env_steps + E,
+                        episode_return=jnp.where(done, 0.0, ret))
+        return ts, step
+
+    def loss_fn(params, mb, hp):
+        out = net.apply(params, mb["obs"], hp.k)
+        logp = distributions.log_prob(out["actor"], out["log_std"], mb["action"], discrete)
+        entropy = distributions.entropy(out["actor"], out["log_std"], discrete)
+        rl = losses.ppo_loss(logp, mb["logp"], entropy, out["value"], mb["value"], mb["advantage"],
+                             mb["return"], hp.clip, config.vf_coef, hp.ent_coef)
+        sup = losses.supervised_loss(out["state"], mb["state"] / scale)
+        return losses.psrl_loss(rl, sup, hp.beta)
+
+    def update(ts: TrainState, hp):
+        ts, traj = jax.lax.scan(lambda t, _: rollout_step(t, hp), ts, None, T)  # leaves [T, E, ...]
+        last_value = net.apply(ts.params, ts.obs, hp.k)["value"]
+        next_value = jnp.concatenate([traj["value"][1:], last_value[None]])
+        truncated = jnp.logical_and(traj["done"], ~traj["terminated"])
+        next_value = jnp.where(truncated, traj["value"], next_value)
+        adv, ret = losses.gae(traj["reward"], traj["value"], next_value, traj["terminated"], traj["done"],
+                              hp.gamma, config.gae_lambda)
+        data = {k: traj[k].reshape(batch_size, *traj[k].shape[2:]) for k in ("obs", "action", "logp", "value", "state")}
+        data.update(advantage=adv.reshape(-1), **{"return": ret.reshape(-1)})
+        tx = optimizer(hp)
+
+        def minibatch(carry, mb):
+            params, opt_state = carry
+            grads, aux = jax.grad(loss_fn, has_aux=True)(params, mb, hp)
+            updates, opt_state = tx.update(grads, opt_state, params)
+            return (optax.apply_updates(params, updates), opt_state), aux
+
+        def epoch(carry, key):
+            perm = jax.random.permutation(key, batch_size)
+            mbs = jax.tree.map(lambda x: x[perm].reshape(config.minibatches, mb_size, *x.shape[1:]), data)
+            return jax.lax.scan(minibatch, carry, mbs)
+
+        key, k_perm = jax.random.split(ts.key)
+        (params, opt_state), aux = jax.lax.scan(epoch, (ts.params, ts.opt_state),
+                                                jax.random.split(k_perm, config.epochs))
+        ts = ts.replace(params=params, opt_state=opt_state, key=key,
+                        updates=ts.updates + config.epochs * config.minibatches)
+        aux = {f"train_{k}": jnp.mean(v) for k, v in aux.items() if k != "state_mse_dims"}
+        return ts, {**aux, "ret_sum": jnp.sum(traj["ret_sum"]), "ended": jnp.sum(traj["ended"])}
+
+    def init(key, hp):
+        k_env, k_net, key = jax.random.split(key, 3)
+        obs, env_state = jax.vmap(env.reset)(jax.random.split(k_env, E))
+        params = net.init(k_net, obs[:1], hp.k)
+        return TrainState(params=params, target_params=None, opt_state=optimizer(hp).init(params),
+                          env_state=env_state, obs=obs, buffer=None, key=key, env_steps=jnp.int32(0),
+                          updates=jnp.int32(0), episode_return=jnp.zeros(E))
+
+    def act(params, obs, hp):
+        out = net.apply(params, obs, hp.k)
+        return to_env(distributions.mode(out["actor"], discrete)), out["state"]
+
+    evaluate = make_evaluate(env, act, config.eval_envs, scale, method.bottleneck)
+    return make_loop(init, update, sizes["updates_per_eval"], evaluate, config.num_evals, progress)

@@ -1,0 +1,94 @@
+"""Networks: the K mask, the methods' inputs, im2col against XLA's convolution, and where
+the supervised gradient goes."""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from flax.traverse_util import flatten_dict
+
+from psrl_jax import losses
+from psrl_jax.methods import METHODS
+from psrl_jax.networks import ActorCritic, QNetwork, Torso, im2col_conv
+
+CONV = ((8, 4, 2), (8, 3, 1))
+
+
+def _torso(method="psrl", k_max=3):
+    return Torso(METHODS[method], state_size=4, k_max=k_max, conv=CONV, hidden=16, state_scale=(1.0, 2.0, 0.5, 4.0))
+
+
+def _frames(n=5, size=16, seed=0):
+    return jax.random.randint(jax.random.key(seed), (n, 2, size, size), 0, 256).astype(jnp.uint8)
+
+
+def test_im2col_equals_xla_convolution():
+    x = jax.random.normal(jax.random.key(0), (3, 19, 17, 5))
+    w = jax.random.normal(jax.random.key(1), (4, 4, 5, 6))
+    for stride in (1, 2, 3):
+        ref = jax.lax.conv_general_dilated(x, w, (stride, stride), "VALID", dimension_numbers=("NHWC", "HWIO", "NHWC"))
+        np.testing.assert_allclose(im2col_conv(x, w, stride), ref, rtol=1e-4, atol=1e-4)
+
+
+def test_latent_is_masked_to_the_first_k_with_k_traced():
+    net = QNetwork(_torso(k_max=3), num_actions=2)
+    obs = _frames()
+    params = net.init(jax.random.key(0), obs, 0)
+    latents = jax.jit(jax.vmap(lambda k: net.apply(params, obs, k)["latent"]))(jnp.arange(4))
+    for k in range(4):
+        assert np.all(np.asarray(latents[k][:, k:]) == 0.0)
+        assert np.all(np.abs(np.asarray(latents[k][:, :k])) > 0.0)
+
+
+def test_methods_feed_the_heads_what_they_should():
+    obs = _frames()
+    params = QNetwork(_torso("psrl"), 2).init(jax.random.key(0), obs, 1)
+    z, g, h = _torso("psrl").apply({"params": params["params"]["torso"]}, obs, 1)
+    assert z.shape == (5, 4 + 3) and np.allclose(z, np.concatenate([g, h], -1))
+    e2e = _torso("e2e")
+    z, g, _ = e2e.apply(e2e.init(jax.random.key(0), obs, 0), obs, 0)
+    assert z.shape == (5, 16) and np.all(np.asarray(g) == 0.0)  # the encoder's features, no g
+    s = jnp.array([[1.0, 2.0, 3.0, 4.0]])
+    ts = _torso("true-state")
+    z, g, _ = ts.apply(ts.init(jax.random.key(0), s, 0), s, 0)
+    np.testing.assert_allclose(z, [[1.0, 1.0, 6.0, 1.0]])  # s / state_scale, no CNN
+
+
+def test_actor_critic_outputs():
+    net = ActorCritic(_torso(), action_dim=2)
+    obs = _frames()
+    out = net.apply(net.init(jax.random.key(0), obs, 0), obs, 0)
+    assert out["actor"].shape == (5, 2) and out["value"].shape == (5,) and out["log_std"].shape == (2,)
+
+
+@pytest.mark.parametrize("beta", [0.0, 2.0])
+def test_supervision_reaches_g_only_when_beta_is_positive(beta):
+    """grad(RL + beta * sup) - grad(RL) = beta * grad(sup): zero for beta = 0, and for beta > 0
+    it reaches g and the encoder but neither the latent head nor the Q head."""
+    net = QNetwork(_torso(k_max=3), num_actions=2)
+    obs = _frames()
+    params = net.init(jax.random.key(0), obs, 2)
+    target_q = jax.random.normal(jax.random.key(1), (5, 2))
+    s = jax.random.normal(jax.random.key(2), (5, 4))
+
+    def total(p, beta):
+        out = net.apply(p, obs, 2)
+        rl = (jnp.mean((out["q"] - target_q) ** 2), {})
+        return losses.psrl_loss(rl, losses.supervised_loss(out["state"], s), beta)[0]
+
+    diff = jax.tree.map(lambda a, b: a - b, jax.grad(total)(params, beta), jax.grad(total)(params, 0.0))
+    norms = {"/".join(k): float(jnp.abs(v).max()) for k, v in flatten_dict(diff["params"]).items()}
+    g_head = [k for k in norms if k.startswith("torso/Dense_") and "Encoder" not in k]
+    assert len(g_head) == 4  # g and h: kernel and bias each
+    if beta == 0.0:
+        assert max(norms.values()) == 0.0
+    else:
+        assert norms["torso/Dense_0/kernel"] > 0  # g
+        assert norms["torso/Dense_1/kernel"] == 0  # h: not supervised
+        assert any(v > 0 for k, v in norms.items() if "Encoder" in k)
+        assert all(v == 0 for k, v in norms.items() if not k.startswith("torso/"))  # the Q head
+    # The RL loss alone reaches g too: the paper trains g and pi jointly.
+    rl_grad = jax.grad(total)(params, 0.0)["params"]["torso"]["Dense_0"]["kernel"]
+    assert float(jnp.abs(rl_grad).max()) > 0

@@ -1,4 +1,5 @@
 # CartPole-v1 from pixels with DDQN (the paper's algorithm for few discrete actions).
+# Not yet verified on the GPU: budgets and hyperparameters are a first guess.
 algo: ddqn
 image_size: 64
 frame_stack: 4

@@ -1,4 +1,5 @@
 # Pendulum-v1 from pixels with PPO (the paper's algorithm for continuous actions).
+# Not yet verified on the GPU: budgets and hyperparameters are a first guess.
 algo: ppo
 image_size: 64
 frame_stack: 4

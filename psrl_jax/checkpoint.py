@@ -1,10 +1,20 @@
-"""Orbax checkpoints of a (vmapped) TrainState, PRNG keys included."""
+"""Orbax checkpoints of a (vmapped) TrainState, PRNG keys included, and of a run's progress.
+
+A run's checkpoint folder holds, per group of agents, `evals-NNNN/` (the TrainState after
+NNNN evaluations), `evals-NNNN.npz` (the metrics so far) and `progress.json` (which NNNN is
+current), written in that order so that an interruption at any moment leaves the previous
+checkpoint intact.
+"""
 
 from __future__ import annotations
 
+import json
+import os
+import shutil
 from pathlib import Path
 
 import jax
+import numpy as np
 import orbax.checkpoint as ocp
 
 
@@ -12,12 +22,15 @@ def _is_key(x) -> bool:
     return isinstance(x, jax.Array) and jax.dtypes.issubdtype(x.dtype, jax.dtypes.prng_key)
 
 
+def _raw(tree):
+    return jax.tree.map(lambda x: jax.random.key_data(x) if _is_key(x) else x, tree)
+
+
 def save(path: str | Path, tree) -> Path:
     """Write `tree` (any pytree of arrays, typed PRNG keys allowed) to the folder `path`."""
     path = Path(path).resolve()
-    raw = jax.tree.map(lambda x: jax.random.key_data(x) if _is_key(x) else x, tree)
     checkpointer = ocp.StandardCheckpointer()
-    checkpointer.save(path, raw, force=True)
+    checkpointer.save(path, _raw(tree), force=True)
     checkpointer.wait_until_finished()
     return path
 
@@ -27,7 +40,33 @@ def restore(path: str | Path, like=None):
     (without `like`: nested dicts of arrays, keys as raw uint32 data)."""
     if like is None:
         return ocp.StandardCheckpointer().restore(Path(path).resolve())
-    raw_like = jax.tree.map(lambda x: jax.random.key_data(x) if _is_key(x) else x, like)
-    raw = ocp.StandardCheckpointer().restore(Path(path).resolve(), jax.tree.map(ocp.utils.to_shape_dtype_struct, raw_like))
+    raw = ocp.StandardCheckpointer().restore(Path(path).resolve(), jax.tree.map(ocp.utils.to_shape_dtype_struct, _raw(like)))
     return jax.tree.map(lambda r, x: jax.random.wrap_key_data(r, impl=jax.random.key_impl(x)) if _is_key(x) else r,
                         raw, like)
+
+
+def save_progress(folder: str | Path, state, metrics: dict, evals_done: int) -> None:
+    """Checkpoint a group of agents after `evals_done` evaluations; metrics: name -> [agents, evals_done, ...]."""
+    folder = Path(folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    name = f"evals-{evals_done:04d}"
+    save(folder / name, state)
+    np.savez(folder / f"{name}.npz", **metrics)
+    tmp = folder / "progress.json.tmp"
+    tmp.write_text(json.dumps({"evals_done": evals_done}))
+    os.replace(tmp, folder / "progress.json")
+    for old in folder.glob("evals-*"):  # earlier checkpoints of this group
+        if not old.name.startswith(name):
+            shutil.rmtree(old) if old.is_dir() else old.unlink()
+
+
+def load_progress(folder: str | Path, like):
+    """-> (state, metrics, evals_done) of the group's latest checkpoint, or None if it has none."""
+    folder = Path(folder)
+    if not (folder / "progress.json").is_file():
+        return None
+    done = json.loads((folder / "progress.json").read_text())["evals_done"]
+    name = f"evals-{done:04d}"
+    with np.load(folder / f"{name}.npz") as data:
+        metrics = {k: data[k] for k in data.files}
+    return restore(folder / name, like), metrics, done

@@ -45,6 +45,7 @@ class Config:
     num_envs: int = _field(16, low=1, doc="parallel envs per agent")
     num_evals: int = _field(10, low=1, doc="evaluations during training (the last at the end)")
     eval_envs: int = _field(16, low=1, doc="held-out episodes per evaluation")
+    checkpoint_every: int = _field(5, low=1, doc="evaluations between checkpoints (and one at the end, and on a signal)")
     # PSRL and shared hyperparameters (the traced ones are in HParams)
     k: int = _field(0, low=0, doc="latent features h used (0..k_max)")
     k_max: int = _field(4, low=0, doc="width of the latent head; K is masked to its first k")

@@ -2,23 +2,47 @@
 
 from __future__ import annotations
 
-from typing import Callable
+from typing import Callable, NamedTuple
 
 import jax
 import jax.numpy as jnp
 
 
+class Trainer(NamedTuple):
+    """One agent's training as pure functions; `vmap` any of them over agents.
+
+    init(key, hparams) -> TrainState
+    run(state, hparams, start, count) -> (state, metrics): evaluations start .. start + count - 1
+        (`count` static, `start` may be traced), every metric with a leading [count] axis.
+    trainer(key, hparams) = run(init(key, hparams), hparams, 0, num_evals): the whole training.
+    Running the evaluations in several `run` calls gives the same result as one call, which is
+    what checkpointing between calls relies on.
+    """
+
+    init: Callable
+    run: Callable
+    num_evals: int
+    updates_per_eval: int
+
+    def __call__(self, key, hparams):
+        return self.run(self.init(key, hparams), hparams, 0, self.num_evals)
+
+
 def make_loop(init: Callable, update: Callable, updates_per_eval: int, evaluate: Callable, num_evals: int,
-              progress: Callable | None = None):
-    """-> train(key, hparams) -> (TrainState, metrics), one `lax.scan` over evaluations.
+              progress: Callable | None = None) -> Trainer:
+    """Build the Trainer from an algorithm's pieces.
 
     init(key, hparams) -> TrainState; update(state, hparams) -> (state, metrics of f32[]), with
     "ret_sum" and "ended" (returns and count of the training episodes that ended);
     evaluate(params, hparams, key) -> metrics. Between evaluations `updates_per_eval` updates
     run in a `lax.scan`; their metrics are averaged and "train_return" is the mean return of
-    the training episodes that ended (NaN if none). Every metric gains a leading [num_evals]
-    axis. progress(i, metrics) is called on the host after evaluation i (once per agent under vmap).
+    the training episodes that ended (NaN if none). progress(i, metrics) is called on the host
+    after evaluation i (once per agent under vmap).
     """
+
+    def init_state(key, hparams):
+        k_init, k_eval = jax.random.split(key)
+        return init(k_init, hparams).replace(eval_key=k_eval)
 
     def segment(state, hparams):
         state, m = jax.lax.scan(lambda s, _: update(s, hparams), state, None, updates_per_eval)
@@ -26,18 +50,15 @@ def make_loop(init: Callable, update: Callable, updates_per_eval: int, evaluate:
         train_return = jnp.where(ended > 0, jnp.sum(m.pop("ret_sum")) / jnp.maximum(ended, 1), jnp.nan)
         return state, {**jax.tree.map(jnp.mean, m), "train_return": train_return}
 
-    def train(key, hparams):
-        k_init, k_eval = jax.random.split(key)
-        state = init(k_init, hparams)
-
+    def run(state, hparams, start, count: int):
         def body(state, i):
             state, train_metrics = segment(state, hparams)
-            metrics = {**evaluate(state.params, hparams, jax.random.fold_in(k_eval, i)),
+            metrics = {**evaluate(state.params, hparams, jax.random.fold_in(state.eval_key, i)),
                        **train_metrics, "env_steps": state.env_steps}
             if progress is not None:
                 jax.debug.callback(progress, i, metrics)
             return state, metrics
 
-        return jax.lax.scan(body, state, jnp.arange(num_evals))
+        return jax.lax.scan(body, state, start + jnp.arange(count))
 
-    return train
+    return Trainer(init_state, run, num_evals, updates_per_eval)

@@ -20,26 +20,31 @@ from collections import defaultdict
 from pathlib import Path
 
 import jax
-import jax.numpy as jnp
 import numpy as np
 import yaml
 from tqdm import tqdm
 
 import envs
-from psrl_jax import checkpoint, ddqn, plots, ppo
-from psrl_jax.config import ConfigError, Config, HParams, make_config, parse_overrides, to_dict
+from psrl_jax import plots, runner
+from psrl_jax.config import ConfigError, Config, make_config, parse_overrides, to_dict
 from psrl_jax.methods import METHODS
-
-TRAINERS = {"ddqn": ddqn, "ppo": ppo}
-
 
 class Progress:
     """Host side of the in-scan callback: a bar that advances when every agent has reported."""
 
-    def __init__(self, num_evals: int, num_agents: int, enabled: bool = True):
-        self.num_agents = num_agents
-        self.reports = defaultdict(list)
-        self.bar = tqdm(total=num_evals, unit="eval", disable=not enabled, dynamic_ncols=True)
+    def __init__(self, num_evals: int, enabled: bool = True):
+        self.num_evals = num_evals
+        self.enabled = enabled
+        self.bar = None
+
+    def start(self, group: int, num_agents: int, evals_done: int):
+        """Called before each group of agents (several when the grid is chunked)."""
+        if self.bar is None:
+            self.bar = tqdm(total=self.num_evals, unit="eval", disable=not self.enabled, dynamic_ncols=True)
+        self.bar.reset(self.num_evals)
+        self.bar.set_description(f"group {group}" if group else None)
+        self.bar.update(evals_done)
+        self.num_agents, self.reports = num_agents, defaultdict(list)
 
     def __call__(self, i, metrics):
         reports = self.reports[int(i)]
@@ -51,7 +56,8 @@ class Progress:
             self.bar.update(1)
 
     def close(self):
-        self.bar.close()
+        if self.bar is not None:
+            self.bar.close()
 
 
 def agent_grid(ks, betas, seeds: int, base_seed: int = 0):
@@ -63,33 +69,28 @@ def agent_grid(ks, betas, seeds: int, base_seed: int = 0):
     return [{"k": k, "beta": b, "seed": base_seed + s} for k in ks for b in betas for s in range(seeds)]
 
 
-def run(config: Config, ks=None, betas=None, seeds: int = 1, base_seed: int = 0, progress: bool = True):
-    """Train every agent of the grid in one program. -> dict with agents, metrics, state, timings.
+def run(config: Config, ks=None, betas=None, seeds: int = 1, base_seed: int = 0, progress: bool = True,
+        out=None, chunk=None) -> dict:
+    """Train every agent of the grid, vmapped. -> runner.execute's result, plus env steps/s.
 
     metrics: name -> np.ndarray [agents, num_evals, ...]; state: the final TrainState (leaves
-    with a leading agents axis).
+    with a leading agents axis) when the agents ran as one group.
     """
     method = METHODS[config.method]
     ks = [config.k] if ks is None else list(ks)
     betas = [config.beta if method.supervised else 0.0] if betas is None else list(betas)
-    agents = agent_grid(ks, betas, seeds, base_seed)
-    hparams = jax.tree.map(lambda *xs: jnp.stack(xs), *[
-        HParams.from_config(config, k=a["k"], beta=a["beta"]) for a in agents])
-    keys = jnp.stack([jax.random.key(a["seed"]) for a in agents])
-    bar = None
-    train = jax.vmap(TRAINERS[config.algo].make_train(config, lambda i, m: bar(i, m)))
-    t0 = time.perf_counter()
-    compiled = jax.jit(train).lower(keys, hparams).compile()
-    compile_s = time.perf_counter() - t0
-    bar = Progress(config.num_evals, len(agents), progress)
-    t0 = time.perf_counter()
-    state, metrics = compiled(keys, hparams)
-    metrics = jax.tree.map(np.asarray, jax.device_get(metrics))
-    run_s = time.perf_counter() - t0
-    bar.close()
-    steps = int(metrics["env_steps"][0, -1])
-    return {"agents": agents, "metrics": metrics, "state": state, "compile_s": compile_s, "run_s": run_s,
-            "env_steps_per_agent": steps, "env_steps_per_s": steps * len(agents) / run_s}
+    return execute(config, agent_grid(ks, betas, seeds, base_seed), out, progress, chunk)
+
+
+def execute(config: Config, agents: list[dict], out=None, progress: bool = True, chunk=None) -> dict:
+    bar = Progress(config.num_evals, progress)
+    try:
+        result = runner.execute(config, agents, out, bar, chunk)
+    finally:
+        bar.close()
+    result["env_steps_per_agent"] = int(result["metrics"]["env_steps"][0, -1])
+    result["env_steps_per_s"] = runner.steps_per_second(result)
+    return result
 
 
 def summarise(result) -> list[dict]:
@@ -108,9 +109,14 @@ def summarise(result) -> list[dict]:
     return rows
 
 
-def write_outputs(out: Path, config: Config, result, summary) -> None:
+def write_spec(out: Path, config: Config, agents: list[dict], chunk) -> None:
+    """What a resume needs: the resolved config and the agents (written before training)."""
     out.mkdir(parents=True, exist_ok=True)
     (out / "config.yaml").write_text(yaml.safe_dump(to_dict(config), sort_keys=False))
+    (out / "run.json").write_text(json.dumps({"agents": agents, "chunk": chunk}, indent=1))
+
+
+def write_outputs(out: Path, config: Config, result, summary) -> None:
     m = result["metrics"]
     scalar = [k for k, v in m.items() if v.ndim == 2 and k != "env_steps"]
     n = m["state_mse_dims"].shape[-1]
@@ -121,7 +127,7 @@ def write_outputs(out: Path, config: Config, result, summary) -> None:
             for e in range(m["env_steps"].shape[1]):
                 w.writerow([i, a["seed"], a["k"], a["beta"], e, int(m["env_steps"][i, e]),
                             *[f"{m[k][i, e]:.6g}" for k in scalar], *[f"{v:.6g}" for v in m["state_mse_dims"][i, e]]])
-    info = {key: result[key] for key in ("compile_s", "run_s", "env_steps_per_agent", "env_steps_per_s")}
+    info = {key: result[key] for key in ("compile_s", "run_s", "env_steps_per_agent", "env_steps_per_s", "groups", "chunk")}
     info.update(device=jax.devices()[0].device_kind, agents=len(result["agents"]), summary=summary)
     (out / "summary.json").write_text(json.dumps(info, indent=1))
     groups = defaultdict(list)
@@ -130,7 +136,6 @@ def write_outputs(out: Path, config: Config, result, summary) -> None:
     curves = {name: {"env_steps": m["env_steps"][idx[0]], "return": m["return"][idx], "state_mse": m["state_mse"][idx]}
               for name, idx in groups.items()}
     plots.learning_curves(curves, out / "curves.png", f"{config.env}: {config.method} ({config.algo})")
-    checkpoint.save(out / "checkpoint", result["state"])
 
 
 def print_summary(config: Config, result, summary) -> None:
@@ -154,7 +159,7 @@ def _numbers(kind):
 
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="python -m psrl_jax.train", description=__doc__.split("\n")[0])
-    p.add_argument("--env", required=True, help=f"one of {', '.join(envs.names())}")
+    p.add_argument("--env", help=f"one of {', '.join(envs.names())}")
     p.add_argument("--method", default=None, help=f"one of {', '.join(METHODS)} (default psrl)")
     p.add_argument("--algo", default=None, help="ddqn or ppo (default: the env's, from its config)")
     p.add_argument("--k", type=_numbers(int), default=None, help="latent features K: an int or a comma list (vmapped)")
@@ -165,6 +170,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--config", default=None, help="YAML config file (default: configs/<env>.yaml)")
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="override a config key")
     p.add_argument("--out", default=None, help="output folder (default: runs/<env>-<method>-<time>)")
+    p.add_argument("--resume", default=None, metavar="DIR", help="continue the interrupted run in DIR")
+    p.add_argument("--chunk", type=int, default=None, help="agents per vmapped group (default: as many as fit)")
+    p.add_argument("--dry-run", action="store_true", help="print the plan (agents, memory per agent, groups) and exit")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     return p
 
@@ -199,22 +207,64 @@ def config_from_args(a) -> tuple[Config, list, list]:
     return config, ks, betas
 
 
+def print_plan(config: Config, agents: list[dict], chunk) -> int:
+    trainer = runner.TRAINERS[config.algo].make_train(config)
+    per_agent = runner.agent_bytes(config, trainer)
+    device = jax.devices()[0]
+    try:
+        size = runner.plan_chunks(config, trainer, len(agents), chunk)
+        groups = f"{-(-len(agents) // size)} group(s) of up to {size} agents"
+    except runner.MemoryTooSmall as e:
+        groups = f"does not fit: {e}"
+    print(f"{config.env} / {config.method} / {config.algo}: {len(agents)} agent(s); about "
+          f"{per_agent / 2**20:,.1f} MiB of device memory per agent; {device.device_kind} with "
+          f"{runner.device_memory_bytes() / 2**30:,.1f} GiB: {groups}")
+    return 0
+
+
 def main(argv=None) -> int:
     a = build_parser().parse_args(argv)
     try:
-        config, ks, betas = config_from_args(a)
+        if a.resume:
+            out = Path(a.resume)
+            if not (out / "run.json").is_file():
+                raise ConfigError(f"--resume: {out} holds no run (no run.json)")
+            config = make_config(config_file=out / "config.yaml")
+            spec = json.loads((out / "run.json").read_text())
+            agents, chunk = spec["agents"], spec["chunk"]
+        else:
+            if a.env is None:
+                raise ConfigError(f"--env is required; valid envs: {', '.join(envs.REGISTRY)}")
+            config, ks, betas = config_from_args(a)
+            method = METHODS[config.method]
+            agents = agent_grid(ks or [config.k], betas or [config.beta if method.supervised else 0.0],
+                                a.seeds, a.seed)
+            chunk = a.chunk
+            if chunk is not None and chunk < 1:
+                raise ConfigError(f"--chunk must be >= 1; got {chunk}")
+            if a.dry_run:
+                return print_plan(config, agents, chunk)
+            out = Path(a.out or f"runs/{config.env}-{config.method}-{time.strftime('%Y%m%d-%H%M%S')}")
+            if (out / "checkpoint").exists():
+                raise ConfigError(f"{out} already holds a run; continue it with --resume {out}, or choose another --out")
+            write_spec(out, config, agents, chunk)
     except ConfigError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
-    out = Path(a.out or f"runs/{config.env}-{config.method}-{time.strftime('%Y%m%d-%H%M%S')}")
-    agents = len(ks or [0]) * len(betas or [0]) * a.seeds
-    print(f"training {agents} agent(s) on {config.env} with {config.method} ({config.algo}), "
-          f"{config.total_steps:,} env steps each; compiling...", flush=True)
-    result = run(config, ks, betas, a.seeds, a.seed, progress=not a.no_progress)
+    print(f"{'resuming' if a.resume else 'training'} {len(agents)} agent(s) on {config.env} with {config.method} "
+          f"({config.algo}), {config.total_steps:,} env steps each; compiling...", flush=True)
+    try:
+        result = execute(config, agents, out, not a.no_progress, chunk)
+    except runner.Interrupted as e:
+        print(f"\n{e}. Resume with: python -m psrl_jax.train --resume {out}", file=sys.stderr)
+        return 130
+    except (runner.NonFinite, runner.MemoryTooSmall) as e:
+        print(f"\nerror: {e}", file=sys.stderr)
+        return 3
     summary = summarise(result)
     print_summary(config, result, summary)
     write_outputs(out, config, result, summary)
-    print(f"wrote {out}/: config.yaml metrics.csv summary.json curves.png checkpoint/")
+    print(f"wrote {out}/: config.yaml run.json metrics.csv summary.json curves.png checkpoint/")
     return 0
 
 

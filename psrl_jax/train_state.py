@@ -24,3 +24,4 @@ class TrainState:
     env_steps: jax.Array  # int32: environment steps taken
     updates: jax.Array  # int32: gradient updates made
     episode_return: jax.Array  # f32[E]: undiscounted return of each env's running episode
+    eval_key: jax.Array | None = None  # PRNG key of the held-out evaluation episodes (set by the loop)

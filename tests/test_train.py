@@ -75,7 +75,8 @@ def test_cli_writes_every_output(tmp_path, capsys):
     summary = json.loads((out / "summary.json").read_text())
     assert [(s["beta"], s["seeds"]) for s in summary["summary"]] == [(0.0, 2), (1.0, 2)]
     assert (out / "curves.png").stat().st_size > 10_000
-    restored = checkpoint.restore(out / "checkpoint")
+    assert json.loads((out / "checkpoint" / "group-000" / "progress.json").read_text()) == {"evals_done": 2}
+    restored = checkpoint.restore(out / "checkpoint" / "group-000" / "evals-0002")
     assert {"params", "opt_state", "env_state", "key", "env_steps"} <= set(restored)
     assert all(leaf.shape[0] == 4 for leaf in jax.tree.leaves(restored["params"]))  # every agent
     np.testing.assert_array_equal(restored["env_steps"], [64] * 4)

@@ -1,0 +1,101 @@
+"""Checkpoint and resume after a real signal, determinism, non-finite guards, memory chunks."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from psrl_jax import runner, train
+from psrl_jax.config import make_config
+
+TINY = {"image_size": 16, "frame_stack": 2, "conv": [[8, 4, 2]], "hidden": 16, "num_envs": 2, "eval_envs": 2,
+        "buffer_size": 64, "batch_size": 8, "learning_starts": 16, "target_every": 8, "eps_decay_steps": 64}
+ROOT = Path(__file__).resolve().parent.parent
+
+
+def _sets(values):
+    return [f"--set={k}={json.dumps(v)}" for k, v in values.items()]
+
+
+def _final_metrics(out: Path, evals: int):
+    with np.load(out / "checkpoint" / "group-000" / f"evals-{evals:04d}.npz") as data:
+        return {k: data[k] for k in data.files}
+
+
+def test_a_run_killed_half_way_and_resumed_ends_with_the_uninterrupted_metrics(tmp_path):
+    values = {**TINY, "total_steps": 2000, "num_evals": 8, "checkpoint_every": 1}
+    args = ["--env", "cartpole", "--seeds", "2", "--no-progress", *_sets(values)]
+    interrupted = tmp_path / "interrupted"
+    env = {**os.environ, "PYTHONPATH": str(ROOT), "XLA_PYTHON_CLIENT_PREALLOCATE": "false"}
+    child = subprocess.Popen([sys.executable, "-m", "psrl_jax.train", *args, "--out", str(interrupted)],
+                             cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    progress = interrupted / "checkpoint" / "group-000" / "progress.json"
+    deadline = time.time() + 240
+    while not progress.exists() and child.poll() is None and time.time() < deadline:
+        time.sleep(0.02)
+    child.send_signal(signal.SIGTERM)
+    _, err = child.communicate(timeout=120)
+    assert child.returncode == 130, err  # stopped by the signal, not finished
+    done = json.loads(progress.read_text())["evals_done"]
+    assert 1 <= done < 8 and f"--resume {interrupted}" in err
+
+    assert train.main(["--resume", str(interrupted), "--no-progress"]) == 0
+    uninterrupted = tmp_path / "uninterrupted"
+    assert train.main([*args, "--out", str(uninterrupted)]) == 0
+    resumed, reference = _final_metrics(interrupted, 8), _final_metrics(uninterrupted, 8)
+    assert set(resumed) == set(reference)
+    for name in reference:  # bit for bit
+        np.testing.assert_array_equal(resumed[name], reference[name], err_msg=name)
+    assert (interrupted / "metrics.csv").read_text() == (uninterrupted / "metrics.csv").read_text()
+
+
+def test_same_config_and_seed_give_bit_identical_metrics():
+    config = make_config("pendulum", overrides={**TINY, "total_steps": 64, "rollout_len": 8, "minibatches": 2,
+                                                "num_evals": 2})
+    a = train.run(config, seeds=2, progress=False)["metrics"]
+    b = train.run(config, seeds=2, progress=False)["metrics"]
+    for name in a:
+        np.testing.assert_array_equal(a[name], b[name], err_msg=name)
+
+
+def test_chunks_equal_the_chunks_run_by_hand():
+    config = make_config("cartpole", overrides={**TINY, "total_steps": 96, "num_evals": 2})
+    agents = train.agent_grid([0, 1], [1.0], seeds=1)
+    chunked = runner.execute(config, agents, chunk=1)
+    assert chunked["groups"] == 2
+    for i, agent in enumerate(agents):
+        alone = runner.execute(config, [agent], chunk=1)["metrics"]
+        for name, value in alone.items():
+            np.testing.assert_array_equal(chunked["metrics"][name][i], value[0], err_msg=name)
+
+
+def test_a_non_finite_loss_stops_the_run_naming_the_agent(tmp_path, capsys):
+    values = {**TINY, "total_steps": 96, "num_evals": 2, "reward_scale": 1e38, "lr": 1.0}
+    code = train.main(["--env", "cartpole", "--seed", "5", "--no-progress", "--out", str(tmp_path / "r"), *_sets(values)])
+    err = capsys.readouterr().err
+    assert code == 3 and "non-finite loss or parameters for agent seed 5, k=0, beta=1" in err
+    assert "evaluation segment 0" in err
+    assert not (tmp_path / "r" / "checkpoint").exists()  # nothing bad was saved
+
+
+def test_memory_plan_chunks_and_refuses_what_cannot_fit(monkeypatch):
+    config = make_config("cartpole", overrides={**TINY, "buffer_size": 4000, "total_steps": 8000})
+    trainer = runner.TRAINERS["ddqn"].make_train(config)
+    per_agent = runner.agent_bytes(config, trainer)
+    frames = 4000 * 2 * 16 * 16  # the replay buffer's uint8 frame stacks
+    assert frames <= per_agent <= 1.5 * frames
+    monkeypatch.setattr(runner, "device_memory_bytes", lambda: int(10.5 * per_agent / runner.MEMORY_FRACTION))
+    assert runner.plan_chunks(config, trainer, 32, None) == 10
+    assert runner.plan_chunks(config, trainer, 4, None) == 4
+    assert runner.plan_chunks(config, trainer, 32, 3) == 3
+    monkeypatch.setattr(runner, "device_memory_bytes", lambda: per_agent)
+    with pytest.raises(runner.MemoryTooSmall, match=r"one agent needs about .* GiB .*lower buffer_size"):
+        runner.plan_chunks(config, trainer, 2, None)

@@ -150,7 +150,8 @@ def execute(config: Config, agents: list[dict], out: str | Path | None = None, p
                     raise NonFinite(
                         f"non-finite loss or parameters for agent {_agent_label(padded[first])} in evaluation "
                         f"segment {i} (updates {i * trainer.updates_per_eval} to {(i + 1) * trainer.updates_per_eval})"
-                        + (f"; the last good checkpoint is in {folder}" if folder is not None and done else ""))
+                        + (f"; the last good checkpoint is in {folder}"
+                           if folder is not None and (folder / "progress.json").exists() else ""))
                 collected.append(m)
                 done = i + 1
                 if folder is not None and (done % every == 0 or done == config.num_evals or stop.requested):

@@ -60,12 +60,15 @@ class Progress:
             self.bar.close()
 
 
-def agent_grid(ks, betas, seeds: int, base_seed: int = 0):
+def agent_grid(config: Config, ks=None, betas=None, seeds: int = 1, base_seed: int = 0) -> list[dict]:
     """The agents of a run: every (k, beta) for every seed. -> list of dicts, one per agent.
 
-    An agent's PRNG key depends on its seed alone, so the same seed at a different K or
-    beta starts from the same initialisation and sees the same env randomness.
+    ks, betas default to the config's (beta is 0 for methods without supervision). An agent's
+    PRNG key depends on its seed alone, so the same seed at a different K or beta starts from
+    the same initialisation and sees the same env randomness.
     """
+    ks = [config.k] if not ks else list(ks)
+    betas = [config.beta if METHODS[config.method].supervised else 0.0] if not betas else list(betas)
     return [{"k": k, "beta": b, "seed": base_seed + s} for k in ks for b in betas for s in range(seeds)]
 
 
@@ -76,10 +79,7 @@ def run(config: Config, ks=None, betas=None, seeds: int = 1, base_seed: int = 0,
     metrics: name -> np.ndarray [agents, num_evals, ...]; state: the final TrainState (leaves
     with a leading agents axis) when the agents ran as one group.
     """
-    method = METHODS[config.method]
-    ks = [config.k] if ks is None else list(ks)
-    betas = [config.beta if method.supervised else 0.0] if betas is None else list(betas)
-    return execute(config, agent_grid(ks, betas, seeds, base_seed), out, progress, chunk)
+    return execute(config, agent_grid(config, ks, betas, seeds, base_seed), out, progress, chunk)
 
 
 def execute(config: Config, agents: list[dict], out=None, progress: bool = True, chunk=None) -> dict:
@@ -236,9 +236,7 @@ def main(argv=None) -> int:
             if a.env is None:
                 raise ConfigError(f"--env is required; valid envs: {', '.join(envs.REGISTRY)}")
             config, ks, betas = config_from_args(a)
-            method = METHODS[config.method]
-            agents = agent_grid(ks or [config.k], betas or [config.beta if method.supervised else 0.0],
-                                a.seeds, a.seed)
+            agents = agent_grid(config, ks, betas, a.seeds, a.seed)
             chunk = a.chunk
             if chunk is not None and chunk < 1:
                 raise ConfigError(f"--chunk must be >= 1; got {chunk}")

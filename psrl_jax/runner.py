@@ -99,6 +99,11 @@ def _stack(items):
     return jax.tree.map(lambda *xs: jnp.stack(xs), *items)
 
 
+def _concat_evals(parts: list[dict]) -> dict:
+    """Metrics of consecutive evaluation segments, joined along the evaluation axis (1)."""
+    return {k: np.concatenate([p[k] for p in parts], axis=1) for k in parts[0]}
+
+
 def _agent_label(agent) -> str:
     return f"seed {agent['seed']}, k={agent['k']}, beta={agent['beta']:g}"
 
@@ -106,11 +111,12 @@ def _agent_label(agent) -> str:
 def execute(config: Config, agents: list[dict], out: str | Path | None = None, progress=None,
             chunk: int | None = None, checkpoint_every: int | None = None) -> dict:
     """Train `agents`; -> dict(agents, metrics name -> np.ndarray [agents, num_evals, ...],
-    state (the final TrainState when one group ran), compile_s, run_s, groups, chunk).
+    state (the final TrainState when one group ran), compile_s, run_s (training time, without
+    compiling and checkpointing), checkpoint_s, groups, chunk).
 
     With `out`, checkpoints go to out/checkpoint/group-NNN/ and a rerun with the same `out`
     resumes from them. progress(i, metrics) is forwarded to the in-scan callback; its method
-    `start(group, agents)` is called, if it has one, before each group.
+    `start(group, num_agents, evals_done)` is called, if it has one, before each group.
     """
     trainer = TRAINERS[config.algo].make_train(config, progress)
     every = checkpoint_every or config.checkpoint_every
@@ -120,7 +126,7 @@ def execute(config: Config, agents: list[dict], out: str | Path | None = None, p
     run = jax.jit(jax.vmap(trainer.run, in_axes=(0, 0, None, None)), static_argnums=3, donate_argnums=0)
     compiled = None
     finite = jax.jit(jax.vmap(lambda p: jnp.all(jnp.stack([jnp.all(jnp.isfinite(x)) for x in jax.tree.leaves(p)]))))
-    compile_s, run_s, results, state = 0.0, 0.0, [], None
+    compile_s, run_s, checkpoint_s, results, state = 0.0, 0.0, 0.0, [], None
     with _StopOnSignal() as stop:
         for g, group in enumerate(groups):
             padded = group + [group[-1]] * (size - len(group))  # one compiled program for every group
@@ -155,17 +161,18 @@ def execute(config: Config, agents: list[dict], out: str | Path | None = None, p
                 collected.append(m)
                 done = i + 1
                 if folder is not None and (done % every == 0 or done == config.num_evals or stop.requested):
-                    merged = {k: np.concatenate([c[k] for c in collected], axis=1) for k in collected[0]}
-                    checkpoint.save_progress(folder, state, merged, done)
-                    collected = [merged]
+                    t_save = time.perf_counter()
+                    collected = [_concat_evals(collected)]
+                    checkpoint.save_progress(folder, state, collected[0], done)
+                    checkpoint_s += time.perf_counter() - t_save
                 if stop.requested:
                     raise Interrupted(folder, done)
             run_s += time.perf_counter() - t0
-            merged = {k: np.concatenate([c[k] for c in collected], axis=1) for k in collected[0]}
-            results.append({k: v[: len(group)] for k, v in merged.items()})
+            results.append({k: v[: len(group)] for k, v in _concat_evals(collected).items()})
     metrics = {k: np.concatenate([r[k] for r in results]) for k in results[0]}
     return {"agents": agents, "metrics": metrics, "state": state if len(groups) == 1 else None,
-            "compile_s": compile_s, "run_s": run_s, "groups": len(groups), "chunk": size}
+            "compile_s": compile_s, "run_s": run_s - checkpoint_s, "checkpoint_s": checkpoint_s,
+            "groups": len(groups), "chunk": size}
 
 
 def steps_per_second(result) -> float:

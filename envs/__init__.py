@@ -1,4 +1,5 @@
-"""Pixel classic-control environments in JAX, each exposing its true state.
+"""Pixel environments in JAX (five classic-control tasks and an MJX Reacher), each exposing
+its true state.
 
     env = envs.make("cartpole")                 # uint8[4, 64, 64] observations
     env = envs.make("pendulum", pixels=False)   # the true state as observation

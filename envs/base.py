@@ -172,10 +172,7 @@ class PixelEnv:
 
     def render(self, env_state) -> jax.Array:
         """One frame of the wrapped env's state: uint8[H, W]."""
-        frame = render.to_uint8(self.env.draw(env_state, self.canvas, self._background))
-        # Materialise the uint8 frame: otherwise XLA fuses the drawing into each slot of
-        # the frame stack that reads it, keeping float32 [H, W] layers in memory or drawing twice.
-        return jax.lax.optimization_barrier(frame)
+        return render.to_uint8(self.env.draw(env_state, self.canvas, self._background))
 
     def reset(self, key: chex.PRNGKey, params=None) -> tuple[jax.Array, PixelState]:
         """-> (obs uint8[L, H, W], state); the stack holds L copies of the first frame."""

@@ -37,7 +37,8 @@ def checksum(obs: jax.Array) -> jax.Array:
 def rollout_checksum(env, batch: int, steps: int):
     """-> run(key) -> uint32 sum (mod 2^32) of all pixels of `steps` vmapped random steps.
 
-    Works for any env with the gymnax-style API, pixel or not (a float obs is summed as is).
+    Works for any env with the gymnax-style API, pixel or not (a float obs's row sums are
+    truncated to integers: still a function of every element).
     """
     space = env.action_space(env.default_params)
 

@@ -50,7 +50,9 @@ def save_progress(folder: str | Path, state, metrics: dict, evals_done: int) -> 
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)
     name = f"evals-{evals_done:04d}"
-    save(folder / name, state)
+    save(folder / name, state)  # every process writes its own agents' arrays
+    if jax.process_index() != 0:  # the rest is the same in every process: one writes it
+        return
     np.savez(folder / f"{name}.npz", **metrics)
     tmp = folder / "progress.json.tmp"
     tmp.write_text(json.dumps({"evals_done": evals_done}))

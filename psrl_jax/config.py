@@ -36,7 +36,7 @@ def _field(default, low=None, high=None, choices=None, doc=""):
 @dataclasses.dataclass(frozen=True)
 class Config:
     env: str = _field("cartpole", doc="environment name (envs.names())")
-    method: str = _field("psrl", choices=tuple(METHODS), doc="psrl, e2e, e2e-bottleneck or true-state")
+    method: str = _field("psrl", choices=tuple(METHODS), doc=", ".join(METHODS))
     algo: str = _field("ddqn", choices=ALGOS, doc="ddqn (discrete actions) or ppo")
     image_size: int = _field(64, low=8, doc="frame height = width, pixels")
     frame_stack: int = _field(4, low=1, doc="frames per observation")
@@ -54,6 +54,7 @@ class Config:
     gamma: float = _field(0.99, low=0.0, high=1.0, doc="discount")
     max_grad_norm: float = _field(10.0, low=0.0, doc="global-norm gradient clipping")
     reward_scale: float = _field(1.0, low=0.0, doc="rewards are multiplied by this for learning")
+    pretrain_frac: float = _field(0.5, low=0.0, high=1.0, doc="repr-first, policy-first: fraction of training before the switch")
     # network
     conv: tuple = _field(((32, 8, 4), (64, 4, 2), (64, 3, 1)), doc="CNN layers as (channels, kernel, stride)")
     hidden: int = _field(256, low=1, doc="width of the encoder's dense layer and of the heads")
@@ -95,6 +96,7 @@ class HParams:
     eps_decay_steps: jnp.ndarray
     ent_coef: jnp.ndarray
     clip: jnp.ndarray
+    pretrain_frac: jnp.ndarray
 
     @classmethod
     def from_config(cls, config: Config, **overrides) -> "HParams":
@@ -168,7 +170,11 @@ def make_config(env: str | None = None, config_file: str | None = None, override
         values.update(load_yaml(env_config_path(env)))
     if env is not None:
         values["env"] = env
-    values.update(overrides or {})
+    overrides = overrides or {}
+    values.update(overrides)
+    method = METHODS.get(values.get("method", Config.method))
+    if method is not None and method.algo and "algo" not in overrides:  # adqn, appo exist for one algorithm
+        values["algo"] = method.algo
     values.setdefault("algo", DEFAULT_ALGO.get(values.get("env", Config.env), "ppo"))
     config = Config(**{k: _coerce(k, v) for k, v in values.items()})
     validate(config)
@@ -196,8 +202,14 @@ def validate(config: Config) -> None:
             raise ConfigError(f"{name} must be {rng}; got {value!r}")
     if config.env not in envs.REGISTRY:
         raise ConfigError(f"unknown env {config.env!r}; valid envs: {', '.join(envs.REGISTRY)}")
+    method = METHODS[config.method]
+    if method.algo and config.algo != method.algo:
+        raise ConfigError(f"method {config.method} runs with algo {method.algo}; got algo {config.algo}")
     env = envs.make(config.env, pixels=False)
     discrete = hasattr(env.action_space(), "n")
+    if config.algo == "ddqn" and not discrete and method.algo:
+        raise ConfigError(f"method {config.method} runs with algo ddqn, which needs discrete actions; {config.env} "
+                          "has continuous ones: use " + ", ".join(m for m, v in METHODS.items() if v.algo == "ppo"))
     if config.algo == "ddqn" and not discrete:
         raise ConfigError(f"algo ddqn needs discrete actions; {config.env} has continuous ones: use algo ppo")
     if config.state_scale and len(config.state_scale) != env.state_size:

@@ -1,11 +1,13 @@
 """Double DQN with PSRL-K, from pixels: one jitted `lax.scan`, vmappable over agents.
 
 make_train(config)(key, hparams) -> (TrainState, metrics). Each agent steps `num_envs`
-envs with epsilon-greedy actions, keeps a replay buffer of frame stacks on the device
-(flashbax), and after `train_every` vector steps takes one gradient step on
-    ddqn_loss + beta * supervised_loss(g(o), s / state_scale),
+envs with epsilon-greedy actions, keeps a replay buffer of frame stacks and true states on
+the device (flashbax), and after `train_every` vector steps takes one gradient step on
+    ddqn_loss (adqn_loss for adqn) + beta * supervised_loss(g(o), s / state_scale),
 copying the online network to the target every `target_every` env steps. The buffer is
-first filled with `learning_starts` steps of uniformly random actions.
+first filled with `learning_starts` steps of uniformly random actions. The two-stage
+methods weight and freeze parts as `methods.phase` says; for repr-first the epsilon schedule
+starts when RL does, so its pretraining data come from random actions.
 """
 
 from __future__ import annotations
@@ -16,12 +18,12 @@ import jax.numpy as jnp
 import optax
 
 import envs
-from psrl_jax import losses
+from psrl_jax import losses, methods
 from psrl_jax.config import Config
 from psrl_jax.evaluate import make_evaluate
 from psrl_jax.loop import make_loop
 from psrl_jax.methods import METHODS
-from psrl_jax.networks import QNetwork, Torso
+from psrl_jax.networks import QNetwork, Torso, keep_frozen
 from psrl_jax.train_state import TrainState
 
 
@@ -49,17 +51,20 @@ def make_train(config: Config, progress=None):
     def optimizer(hp):
         return optax.chain(optax.clip_by_global_norm(config.max_grad_norm), optax.adam(hp.lr))
 
-    def epsilon(hp, env_steps):
-        frac = jnp.clip(env_steps / hp.eps_decay_steps, 0.0, 1.0)
+    def phase(ts: TrainState, hp) -> methods.Phase:
+        return methods.phase(method, hp.pretrain_frac, ts.env_steps / config.total_steps)
+
+    def epsilon(hp, env_steps, ph):
+        frac = jnp.clip((env_steps - ph.rl_start * config.total_steps) / hp.eps_decay_steps, 0.0, 1.0)
         return config.eps_start + frac * (hp.eps_end - config.eps_start)
 
-    def env_step(ts: TrainState, hp, eps):
+    def env_step(ts: TrainState, hp, eps, ph):
         """One step of the E envs with epsilon-greedy actions; the transition goes to the buffer."""
         key, k_explore, k_random, k_env = jax.random.split(ts.key, 4)
-        q = net.apply(ts.params, ts.obs, hp.k)["q"]
+        s = jax.vmap(env.true_state)(ts.env_state)  # the state behind the current frames
+        q = net.apply(ts.params, ts.obs, hp.k, s, ph.state_input)["q"]
         explore = jax.random.uniform(k_explore, (E,)) < eps
         action = jnp.where(explore, jax.random.randint(k_random, (E,), 0, num_actions), jnp.argmax(q, -1))
-        s = jax.vmap(env.true_state)(ts.env_state)  # the state behind the current frames
         obs, env_state, reward, terminated, truncated, _ = jax.vmap(env.step)(
             jax.random.split(k_env, E), ts.env_state, action)
         transition = {"obs": ts.obs, "action": action, "reward": reward * config.reward_scale,
@@ -70,26 +75,39 @@ def make_train(config: Config, progress=None):
                         env_steps=ts.env_steps + E, episode_return=jnp.where(done, 0.0, ret))
         return ts, (jnp.sum(jnp.where(done, ret, 0.0)), jnp.sum(done))
 
-    def loss_fn(params, first, q_next_online, q_next_target, hp):
-        out = net.apply(params, first["obs"], hp.k)
+    def apply(params, x, hp, ph):
+        return net.apply(params, x["obs"], hp.k, x["state"], ph.state_input)
+
+    def targets(ts: TrainState, first, second, hp, ph):
+        """The values the loss regresses onto; they need no gradient: two forward passes outside it."""
+        nxt = apply(ts.target_params, second, hp, ph)
+        if method.asymmetric:
+            return {"q_next": nxt["q"], "critic_next": nxt["critic_q"],
+                    "critic": apply(ts.target_params, first, hp, ph)["critic_q"]}
+        return {"q_next": nxt["q"], "q_next_online": apply(ts.params, second, hp, ph)["q"]}
+
+    def loss_fn(params, first, y, hp, ph):
+        out = apply(params, first, hp, ph)
         # A truncated step's next frames belong to the next episode: leave it out.
         mask = 1.0 - jnp.logical_and(first["truncated"], ~first["terminated"])
-        rl = losses.ddqn_loss(out["q"], q_next_online, q_next_target, first["action"], first["reward"],
-                              first["terminated"], hp.gamma, mask)
+        common = (first["action"], first["reward"], first["terminated"], hp.gamma, mask)
+        if method.asymmetric:
+            rl = losses.adqn_loss(out["q"], out["critic_q"], y["critic"], y["q_next"], y["critic_next"], *common)
+        else:
+            rl = losses.ddqn_loss(out["q"], y["q_next_online"], y["q_next"], *common)
         sup = losses.supervised_loss(out["state"], first["state"] / scale)
-        return losses.psrl_loss(rl, sup, hp.beta)
+        return losses.psrl_loss(rl, sup, hp.beta * ph.supervised, ph.rl)
 
     def update(ts: TrainState, hp):
-        eps = epsilon(hp, ts.env_steps)
-        ts, (ret_sum, ended) = jax.lax.scan(lambda t, _: env_step(t, hp, eps), ts, None, config.train_every)
+        ph = phase(ts, hp)
+        eps = epsilon(hp, ts.env_steps, ph)
+        ts, (ret_sum, ended) = jax.lax.scan(lambda t, _: env_step(t, hp, eps, ph), ts, None, config.train_every)
         key, k_sample = jax.random.split(ts.key)
         batch = buffer.sample(ts.buffer, k_sample).experience
-        # Next-state values need no gradient: two forward passes outside the loss.
-        q_next_online = net.apply(ts.params, batch.second["obs"], hp.k)["q"]
-        q_next_target = net.apply(ts.target_params, batch.second["obs"], hp.k)["q"]
-        grads, aux = jax.grad(loss_fn, has_aux=True)(ts.params, batch.first, q_next_online, q_next_target, hp)
+        y = targets(ts, batch.first, batch.second, hp, ph)
+        grads, aux = jax.grad(loss_fn, has_aux=True)(ts.params, batch.first, y, hp, ph)
         updates, opt_state = optimizer(hp).update(grads, ts.opt_state, ts.params)
-        params = optax.apply_updates(ts.params, updates)
+        params = keep_frozen(optax.apply_updates(ts.params, updates), ts.params, ph.freeze_torso, ph.freeze_heads)
         copy = (ts.updates + 1) % sizes["target_period"] == 0
         target = jax.tree.map(lambda p, t: jnp.where(copy, p, t), params, ts.target_params)
         ts = ts.replace(params=params, target_params=target, opt_state=opt_state, key=key, updates=ts.updates + 1)
@@ -99,19 +117,25 @@ def make_train(config: Config, progress=None):
     def init(key, hp):
         k_env, k_net, key = jax.random.split(key, 3)
         obs, env_state = jax.vmap(env.reset)(jax.random.split(k_env, E))
-        params = net.init(k_net, obs[:1], hp.k)
+        params = net.init(k_net, obs[:1], hp.k, jax.vmap(env.true_state)(env_state)[:1])
         example = {"obs": obs[0], "action": jnp.int32(0), "reward": jnp.float32(0), "terminated": jnp.bool_(False),
                    "truncated": jnp.bool_(False), "state": jnp.zeros(env.state_size, jnp.float32)}
         ts = TrainState(params=params, target_params=params, opt_state=optimizer(hp).init(params),
                         env_state=env_state, obs=obs, buffer=buffer.init(example), key=key,
                         env_steps=jnp.int32(0), updates=jnp.int32(0), episode_return=jnp.zeros(E))
         # Fill the buffer with random actions (epsilon = 1) before learning starts.
-        ts, _ = jax.lax.scan(lambda t, _: env_step(t, hp, 1.0), ts, None, sizes["prefill_iters"])
+        ts, _ = jax.lax.scan(lambda t, _: env_step(t, hp, 1.0, phase(t, hp)), ts, None, sizes["prefill_iters"])
         return ts
 
-    def act(params, obs, hp):
-        out = net.apply(params, obs, hp.k)
-        return jnp.argmax(out["q"], -1), out["state"]
+    episodes = make_evaluate(env, config.eval_envs, scale, method.bottleneck)
 
-    evaluate = make_evaluate(env, act, config.eval_envs, scale, method.bottleneck)
+    def evaluate(ts: TrainState, hp, key):
+        ph = phase(ts, hp)
+
+        def greedy(obs, s):
+            out = net.apply(ts.params, obs, hp.k, s, ph.state_input)
+            return jnp.argmax(out["q"], -1), out["state"]
+
+        return episodes(greedy, key)
+
     return make_loop(init, update, sizes["updates_per_eval"], evaluate, config.num_evals, progress)

@@ -8,11 +8,12 @@ import jax
 import jax.numpy as jnp
 
 
-def make_evaluate(env, act: Callable, episodes: int, state_scale, has_state_head: bool):
-    """Build evaluate(params, hparams, key) -> metrics for `episodes` fresh episodes.
+def make_evaluate(env, episodes: int, state_scale, has_state_head: bool):
+    """Build evaluate(policy, key) -> metrics for `episodes` fresh episodes.
 
-    act(params, obs[B, ...], hparams) -> (env action [B, ...], state prediction f32[B, n] in
-    units of s / state_scale). Each episode runs until it ends (at most the env's episode
+    policy(obs[B, ...], s f32[B, n]) -> (env action [B, ...], state prediction f32[B, n] in
+    units of s / state_scale); it may read s only where the method acts on the true state
+    (true-state, policy-first while it pretrains). Each episode runs until it ends (at most the env's episode
     length); the loop stops when every episode has ended, and steps after an episode's
     end are masked out.
     Metrics: "return" f32[] (mean over episodes), and, for methods with a state head,
@@ -22,15 +23,15 @@ def make_evaluate(env, act: Callable, episodes: int, state_scale, has_state_head
     max_steps = int(env.default_params.max_steps_in_episode)
     scale = jnp.asarray(state_scale, jnp.float32)
 
-    def evaluate(params, hparams, key):
+    def evaluate(policy: Callable, key):
         key, k_reset = jax.random.split(key)
         obs, state = jax.vmap(env.reset)(jax.random.split(k_reset, episodes))
 
         def step(carry):
             t, key, obs, state, alive, ret, sq_err, steps = carry
             key, k_env = jax.random.split(key)
-            action, pred = act(params, obs, hparams)
             s = jax.vmap(env.true_state)(state)
+            action, pred = policy(obs, s)
             sq_err = sq_err + alive[:, None] * jnp.square(pred * scale - s)
             obs, state, reward, terminated, truncated, _ = jax.vmap(env.step)(
                 jax.random.split(k_env, episodes), state, action)

@@ -34,7 +34,7 @@ def make_loop(init: Callable, update: Callable, updates_per_eval: int, evaluate:
 
     init(key, hparams) -> TrainState; update(state, hparams) -> (state, metrics of f32[]), with
     "ret_sum" and "ended" (returns and count of the training episodes that ended);
-    evaluate(params, hparams, key) -> metrics. Between evaluations `updates_per_eval` updates
+    evaluate(state, hparams, key) -> metrics. Between evaluations `updates_per_eval` updates
     run in a `lax.scan`; their metrics are averaged and "train_return" is the mean return of
     the training episodes that ended (NaN if none). progress(i, metrics) is called on the host
     after evaluation i (once per agent under vmap).
@@ -53,7 +53,7 @@ def make_loop(init: Callable, update: Callable, updates_per_eval: int, evaluate:
     def run(state, hparams, start, count: int):
         def body(state, i):
             state, train_metrics = segment(state, hparams)
-            metrics = {**evaluate(state.params, hparams, jax.random.fold_in(state.eval_key, i)),
+            metrics = {**evaluate(state, hparams, jax.random.fold_in(state.eval_key, i)),
                        **train_metrics, "env_steps": state.env_steps}
             if progress is not None:
                 jax.debug.callback(progress, i, metrics)

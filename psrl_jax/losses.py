@@ -42,6 +42,26 @@ def ddqn_loss(q, q_next_online, q_next_target, action, reward, terminated, gamma
     return loss, {"td_loss": loss, "q_mean": _masked_mean(q_taken, mask)}
 
 
+def adqn_loss(q, critic_q, critic_target, q_next_target, critic_next_target, action, reward, terminated,
+              gamma, mask=None):
+    """Asymmetric DQN (Baisero, Daley & Amato 2022): a critic Qbar(o, s, a) that sees the true
+    state, and the acting Q(o, a) regressed onto it.
+
+    q, critic_q: f32[B, A], online Q(o, .) and Qbar(o, s, .); critic_target f32[B, A], the
+    target network's Qbar(o, s, .); q_next_target, critic_next_target f32[B, A], the target
+    network's Q(o', .) and Qbar(o', s', .); action int32[B]; reward f32[B]; terminated bool[B];
+    gamma f32[]; mask f32[B] or None (weights of the critic's transitions, e.g. 0 where truncated).
+    critic: y = r + gamma * (1 - terminated) * Qbar_target(o', s', argmax_a Q_target(o', a)),
+            loss (Qbar(o, s, a) - y)^2;
+    actor:  (Q(o, .) - Qbar_target(o, s, .))^2 over every action (needs no o', so no mask);
+    loss = mean of the two.
+    """
+    critic, critic_aux = ddqn_loss(critic_q, q_next_target, critic_next_target, action, reward, terminated,
+                                   gamma, mask)
+    actor = jnp.mean(jnp.square(q - jax.lax.stop_gradient(critic_target)))
+    return 0.5 * (critic + actor), {"td_loss": critic, "actor_loss": actor, "q_mean": critic_aux["q_mean"]}
+
+
 def gae(reward, value, next_value, terminated, done, gamma, lam):
     """Generalised advantage estimation, time-major: all inputs f32/bool[T, ...].
 
@@ -79,11 +99,12 @@ def ppo_loss(logp, logp_old, entropy, value, value_old, advantages, returns, cli
     return loss, aux
 
 
-def psrl_loss(rl, supervised, beta):
+def psrl_loss(rl, supervised, beta, rl_weight=1.0):
     """PSRL: an RL loss plus beta times the supervised loss on g; each a (loss, aux) pair.
 
     The RL loss's gradient reaches g as well (the paper trains g and pi jointly); beta = 0
-    leaves the same architecture trained by RL alone (E2E-(K+n)).
+    leaves the same architecture trained by RL alone (E2E-(K+n)). rl_weight (f32[], 1 for
+    PSRL) lets the two-stage ablations switch the RL loss off while they pretrain.
     """
     (rl_value, rl_aux), (sup_value, sup_aux) = rl, supervised
-    return rl_value + beta * sup_value, {**rl_aux, **sup_aux, "rl_loss": rl_value}
+    return rl_weight * rl_value + beta * sup_value, {**rl_aux, **sup_aux, "rl_loss": rl_value}

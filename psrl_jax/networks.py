@@ -2,10 +2,13 @@
 
     obs --Encoder--> f --Dense--> g (n: the predicted state, in units of s / state_scale)
                        \\-Dense--> h (k_max latent features, masked to the first k)
-    heads read z = [g, h] (psrl, e2e-bottleneck), z = f (e2e) or z = s / state_scale (true-state)
+    heads read z = [g, h] (psrl, e2e-bottleneck, repr-first), z = f (e2e, adqn, appo),
+    z = s / state_scale (true-state), or z = [s / state_scale, h] while policy-first pretrains;
+    the asymmetric critics (adqn, appo) read [z, s / state_scale].
 
 `k` is an argument, not a module attribute, so it can be a traced value: PSRL-0 ... PSRL-k_max
-share one set of shapes and one compiled program.
+share one set of shapes and one compiled program. Every network takes the true state `s`
+(f32[..., n], raw units) as well; only the methods that use it read it.
 """
 
 from __future__ import annotations
@@ -93,18 +96,25 @@ class Torso(nn.Module):
     hidden: int
     state_scale: Sequence[float]
 
+    def scaled(self, s):
+        """s f32[..., n] in raw units -> s / state_scale, the units of g."""
+        return s / jnp.asarray(self.state_scale, jnp.float32)
+
     @nn.compact
-    def __call__(self, obs, k):
+    def __call__(self, obs, k, s=None, state_input=False):
+        """state_input (bool, may be traced): read s in place of g(o) (policy-first pretraining)."""
         batch = obs.shape[:-3] if self.method.pixels else obs.shape[:-1]
         zeros_h = jnp.zeros((*batch, self.k_max))
         if not self.method.pixels:  # the true-state baseline: the same heads on s
-            g = obs / jnp.asarray(self.state_scale, jnp.float32)
+            g = self.scaled(obs)
             return g, g, zeros_h
         f = Encoder(self.conv, self.hidden)(obs)
         if not self.method.bottleneck:
             return f, jnp.zeros((*batch, self.state_size)), zeros_h
         g = _dense(self.state_size, 1.0)(f)
         h = _dense(self.k_max, 1.0)(f) * (jnp.arange(self.k_max) < k)
+        if self.method.pretrain == "policy":
+            return jnp.concatenate([jnp.where(state_input, self.scaled(s), g), h], axis=-1), g, h
         return jnp.concatenate([g, h], axis=-1), g, h
 
 
@@ -115,28 +125,47 @@ def _mlp(x, hidden: int, out: int, out_scale: float, activation):
 
 
 class QNetwork(nn.Module):
-    """obs, k -> {"q": f32[..., A], "state": g, "latent": h}."""
+    """obs, k, s -> {"q": f32[..., A], "state": g, "latent": h}, and for adqn "critic_q":
+    f32[..., A], the asymmetric critic Q(o, s, .) on the same torso."""
 
     torso: Torso
     num_actions: int
 
     @nn.compact
-    def __call__(self, obs, k):
-        z, g, h = self.torso(obs, k)
-        return {"q": _mlp(z, self.torso.hidden, self.num_actions, 1.0, nn.relu), "state": g, "latent": h}
+    def __call__(self, obs, k, s=None, state_input=False):
+        z, g, h = self.torso(obs, k, s, state_input)
+        out = {"q": _mlp(z, self.torso.hidden, self.num_actions, 1.0, nn.relu), "state": g, "latent": h}
+        if self.torso.method.asymmetric:
+            zs = jnp.concatenate([z, self.torso.scaled(s)], axis=-1)
+            out["critic_q"] = _mlp(zs, self.torso.hidden, self.num_actions, 1.0, nn.relu)
+        return out
 
 
 class ActorCritic(nn.Module):
-    """obs, k -> {"actor": logits f32[..., A] or Gaussian mean f32[..., A], "log_std": f32[A],
-    "value": f32[...], "state": g, "latent": h}. Actor and critic share the torso."""
+    """obs, k, s -> {"actor": logits f32[..., A] or Gaussian mean f32[..., A], "log_std": f32[A],
+    "value": f32[...], "state": g, "latent": h}. Actor and critic share the torso; for appo
+    the critic reads s as well, V(o, s)."""
 
     torso: Torso
     action_dim: int
 
     @nn.compact
-    def __call__(self, obs, k):
-        z, g, h = self.torso(obs, k)
+    def __call__(self, obs, k, s=None, state_input=False):
+        z, g, h = self.torso(obs, k, s, state_input)
         actor = _mlp(z, self.torso.hidden, self.action_dim, 0.01, nn.tanh)
-        value = _mlp(z, self.torso.hidden, 1, 1.0, nn.tanh)[..., 0]
+        zv = jnp.concatenate([z, self.torso.scaled(s)], axis=-1) if self.torso.method.asymmetric else z
+        value = _mlp(zv, self.torso.hidden, 1, 1.0, nn.tanh)[..., 0]
         log_std = self.param("log_std", nn.initializers.zeros, (self.action_dim,))
         return {"actor": actor, "log_std": log_std, "value": value, "state": g, "latent": h}
+
+
+def keep_frozen(new, old, freeze_torso, freeze_heads):
+    """Parameters after an update with the frozen parts put back: the torso (CNN, g and h) where
+    freeze_torso, everything else (the heads) where freeze_heads; both bool[], may be traced.
+    Masking the update, not the gradient, because Adam moves parameters on zero gradients."""
+
+    def pick(path, n, o):
+        frozen = freeze_torso if any(getattr(p, "key", None) == "torso" for p in path) else freeze_heads
+        return jnp.where(frozen, o, n)
+
+    return jax.tree_util.tree_map_with_path(pick, new, old)

@@ -8,6 +8,8 @@ with actor and critic on one torso. Continuous actions are a diagonal Gaussian i
 units, clipped and scaled to the env's bounds; discrete ones a categorical.
 At a time-limit truncation the next frames belong to the next episode, so the last
 observation's own value stands in for the missing next value (no extra render).
+For appo the critic reads the true state too, V(o, s); the two-stage methods weight and
+freeze parts as `methods.phase` says.
 """
 
 from __future__ import annotations
@@ -17,12 +19,12 @@ import jax.numpy as jnp
 import optax
 
 import envs
-from psrl_jax import distributions, losses
+from psrl_jax import distributions, losses, methods
 from psrl_jax.config import Config
 from psrl_jax.evaluate import make_evaluate
 from psrl_jax.loop import make_loop
 from psrl_jax.methods import METHODS
-from psrl_jax.networks import ActorCritic, Torso
+from psrl_jax.networks import ActorCritic, Torso, keep_frozen
 from psrl_jax.train_state import TrainState
 
 
@@ -52,12 +54,15 @@ def make_train(config: Config, progress=None):
     def optimizer(hp):
         return optax.chain(optax.clip_by_global_norm(config.max_grad_norm), optax.adam(hp.lr, eps=1e-5))
 
-    def rollout_step(ts: TrainState, hp):
+    def phase(ts: TrainState, hp) -> methods.Phase:
+        return methods.phase(method, hp.pretrain_frac, ts.env_steps / config.total_steps)
+
+    def rollout_step(ts: TrainState, hp, ph):
         key, k_act, k_env = jax.random.split(ts.key, 3)
-        out = net.apply(ts.params, ts.obs, hp.k)
+        s = jax.vmap(env.true_state)(ts.env_state)  # the state behind the current frames
+        out = net.apply(ts.params, ts.obs, hp.k, s, ph.state_input)
         action = distributions.sample(k_act, out["actor"], out["log_std"], discrete)
         logp = distributions.log_prob(out["actor"], out["log_std"], action, discrete)
-        s = jax.vmap(env.true_state)(ts.env_state)  # the state behind the current frames
         obs, env_state, reward, terminated, truncated, _ = jax.vmap(env.step)(
             jax.random.split(k_env, E), ts.env_state, to_env(action))
         ret = ts.episode_return + reward
@@ -69,18 +74,19 @@ def make_train(config: Config, progress=None):
                         episode_return=jnp.where(done, 0.0, ret))
         return ts, step
 
-    def loss_fn(params, mb, hp):
-        out = net.apply(params, mb["obs"], hp.k)
+    def loss_fn(params, mb, hp, ph):
+        out = net.apply(params, mb["obs"], hp.k, mb["state"], ph.state_input)
         logp = distributions.log_prob(out["actor"], out["log_std"], mb["action"], discrete)
         entropy = distributions.entropy(out["actor"], out["log_std"], discrete)
         rl = losses.ppo_loss(logp, mb["logp"], entropy, out["value"], mb["value"], mb["advantage"],
                              mb["return"], hp.clip, config.vf_coef, hp.ent_coef)
         sup = losses.supervised_loss(out["state"], mb["state"] / scale)
-        return losses.psrl_loss(rl, sup, hp.beta)
+        return losses.psrl_loss(rl, sup, hp.beta * ph.supervised, ph.rl)
 
     def update(ts: TrainState, hp):
-        ts, traj = jax.lax.scan(lambda t, _: rollout_step(t, hp), ts, None, T)  # leaves [T, E, ...]
-        last_value = net.apply(ts.params, ts.obs, hp.k)["value"]
+        ph = phase(ts, hp)
+        ts, traj = jax.lax.scan(lambda t, _: rollout_step(t, hp, ph), ts, None, T)  # leaves [T, E, ...]
+        last_value = net.apply(ts.params, ts.obs, hp.k, jax.vmap(env.true_state)(ts.env_state), ph.state_input)["value"]
         next_value = jnp.concatenate([traj["value"][1:], last_value[None]])
         truncated = jnp.logical_and(traj["done"], ~traj["terminated"])
         next_value = jnp.where(truncated, traj["value"], next_value)
@@ -92,9 +98,10 @@ def make_train(config: Config, progress=None):
 
         def minibatch(carry, mb):
             params, opt_state = carry
-            grads, aux = jax.grad(loss_fn, has_aux=True)(params, mb, hp)
+            grads, aux = jax.grad(loss_fn, has_aux=True)(params, mb, hp, ph)
             updates, opt_state = tx.update(grads, opt_state, params)
-            return (optax.apply_updates(params, updates), opt_state), aux
+            new = keep_frozen(optax.apply_updates(params, updates), params, ph.freeze_torso, ph.freeze_heads)
+            return (new, opt_state), aux
 
         def epoch(carry, key):
             perm = jax.random.permutation(key, batch_size)
@@ -112,14 +119,20 @@ def make_train(config: Config, progress=None):
     def init(key, hp):
         k_env, k_net, key = jax.random.split(key, 3)
         obs, env_state = jax.vmap(env.reset)(jax.random.split(k_env, E))
-        params = net.init(k_net, obs[:1], hp.k)
+        params = net.init(k_net, obs[:1], hp.k, jax.vmap(env.true_state)(env_state)[:1])
         return TrainState(params=params, target_params=None, opt_state=optimizer(hp).init(params),
                           env_state=env_state, obs=obs, buffer=None, key=key, env_steps=jnp.int32(0),
                           updates=jnp.int32(0), episode_return=jnp.zeros(E))
 
-    def act(params, obs, hp):
-        out = net.apply(params, obs, hp.k)
-        return to_env(distributions.mode(out["actor"], discrete)), out["state"]
+    episodes = make_evaluate(env, config.eval_envs, scale, method.bottleneck)
 
-    evaluate = make_evaluate(env, act, config.eval_envs, scale, method.bottleneck)
+    def evaluate(ts: TrainState, hp, key):
+        ph = phase(ts, hp)
+
+        def mode(obs, s):
+            out = net.apply(ts.params, obs, hp.k, s, ph.state_input)
+            return to_env(distributions.mode(out["actor"], discrete)), out["state"]
+
+        return episodes(mode, key)
+
     return make_loop(init, update, sizes["updates_per_eval"], evaluate, config.num_evals, progress)

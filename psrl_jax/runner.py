@@ -1,11 +1,16 @@
 """Run a grid of agents on the device: memory chunks, checkpoints, resume, and guards.
 
-`execute(config, agents, out)` trains every agent of `agents` (dicts of k, beta, seed) with
+`execute(config, agents, out)` trains every agent of `agents` (dicts of seed and hyperparameters) with
 the config's algorithm. Agents run vmapped, in groups small enough for the device's memory
 (or `chunk` at a time); each group runs one evaluation segment per call of one compiled
 program, so that between segments the run can be checkpointed (every `checkpoint_every`
 evaluations, at the end, and at once on SIGINT / SIGTERM), checked for non-finite values,
 and resumed later with exactly the results of an uninterrupted run.
+
+The agents of a group are sharded over every device (`jax.devices()`, all hosts' under
+`jax.distributed`) on a 1-D mesh with `shard_map`: each device trains its own agents for
+the whole segment, with no communication, and only the metrics come back. One device is
+the same code with a mesh of one.
 """
 
 from __future__ import annotations
@@ -18,6 +23,8 @@ from pathlib import Path
 import jax
 import jax.numpy as jnp
 import numpy as np
+from jax.experimental import multihost_utils
+from jax.sharding import Mesh, NamedSharding, PartitionSpec as P
 
 from psrl_jax import checkpoint, ddqn, ppo
 from psrl_jax.config import Config, HParams
@@ -62,7 +69,7 @@ class _StopOnSignal:
 
 def device_memory_bytes() -> int:
     """Memory of the first device: its allocator's limit, or the host's RAM for the CPU."""
-    stats = jax.devices()[0].memory_stats() or {}
+    stats = jax.local_devices()[0].memory_stats() or {}
     if "bytes_limit" in stats:
         return int(stats["bytes_limit"])
     return os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES")
@@ -81,9 +88,12 @@ def agent_bytes(config: Config, trainer) -> int:
 
 
 def plan_chunks(config: Config, trainer, num_agents: int, chunk: int | None) -> int:
-    """Agents per vmapped group: `chunk` if given, else as many as fit in MEMORY_FRACTION."""
+    """Agents per vmapped group: `chunk` if given, else as many as fit in MEMORY_FRACTION of
+    every device's memory; rounded up to a multiple of the device count (padding agents fill
+    the last group)."""
+    devices = jax.device_count()
     if chunk is not None:
-        return max(1, min(chunk, num_agents))
+        return _round_up(max(1, min(chunk, num_agents)), devices)
     per_agent = agent_bytes(config, trainer)
     budget = MEMORY_FRACTION * device_memory_bytes()
     fit = int(budget // per_agent)
@@ -92,11 +102,40 @@ def plan_chunks(config: Config, trainer, num_agents: int, chunk: int | None) -> 
             f"one agent needs about {per_agent / 2**30:.2f} GiB of device memory (replay buffer, rollouts, "
             f"parameters) and {budget / 2**30:.2f} GiB is available; lower buffer_size, num_envs, "
             "rollout_len or image_size")
-    return min(fit, num_agents)
+    per_device = min(fit, -(-num_agents // devices))
+    return per_device * devices
+
+
+def _round_up(n: int, multiple: int) -> int:
+    return -(-n // multiple) * multiple
+
+
+def agent_mesh() -> Mesh:
+    """A 1-D mesh "agents" over every device of every process."""
+    return Mesh(np.array(jax.devices()), ("agents",))
+
+
+def _put(tree, mesh: Mesh):
+    """Host values, the same in every process, -> global arrays split over the mesh's agents axis."""
+    sharding = NamedSharding(mesh, P("agents"))
+    return jax.tree.map(lambda x: jax.make_array_from_callback(x.shape, sharding, lambda i: x[i]), tree)
+
+
+def _like(tree, mesh: Mesh):
+    """Shapes of a group's state, laid out over the mesh as `init` makes it (for restoring)."""
+    sharding = NamedSharding(mesh, P("agents"))
+    return jax.tree.map(lambda x: jax.ShapeDtypeStruct(x.shape, x.dtype, sharding=sharding), tree)
+
+
+def _fetch(tree):
+    """Global arrays -> numpy on every process."""
+    if jax.process_count() == 1:
+        return jax.device_get(tree)
+    return multihost_utils.process_allgather(tree, tiled=True)
 
 
 def _stack(items):
-    return jax.tree.map(lambda *xs: jnp.stack(xs), *items)
+    return jax.tree.map(lambda *xs: np.stack(xs), *items)
 
 
 def _concat_evals(parts: list[dict]) -> dict:
@@ -105,7 +144,12 @@ def _concat_evals(parts: list[dict]) -> dict:
 
 
 def _agent_label(agent) -> str:
-    return f"seed {agent['seed']}, k={agent['k']}, beta={agent['beta']:g}"
+    return ", ".join([f"seed {agent['seed']}"] + [f"{n}={v:g}" for n, v in agent.items() if n != "seed"])
+
+
+def agent_hparams(config: Config, agent: dict) -> HParams:
+    """An agent's traced hyperparameters: the config's, with the agent's own values."""
+    return HParams.from_config(config, **{n: v for n, v in agent.items() if n != "seed"})
 
 
 def execute(config: Config, agents: list[dict], out: str | Path | None = None, progress=None,
@@ -122,32 +166,45 @@ def execute(config: Config, agents: list[dict], out: str | Path | None = None, p
     every = checkpoint_every or config.checkpoint_every
     size = plan_chunks(config, trainer, len(agents), chunk)
     groups = [agents[i: i + size] for i in range(0, len(agents), size)]
-    init = jax.jit(jax.vmap(trainer.init))
-    run = jax.jit(jax.vmap(trainer.run, in_axes=(0, 0, None, None)), static_argnums=3, donate_argnums=0)
+    mesh = agent_mesh()
+
+    def sharded(fn, in_specs):  # every device runs `fn` on its own agents (no collectives, so no VMA checks)
+        return jax.shard_map(fn, mesh=mesh, in_specs=in_specs, out_specs=P("agents"), check_vma=False)
+
+    init = jax.jit(sharded(jax.vmap(trainer.init), (P("agents"), P("agents"))))
+    segment = jax.vmap(lambda state, hp, start: trainer.run(state, hp, start, 1), in_axes=(0, 0, None))
+    run = jax.jit(sharded(segment, (P("agents"), P("agents"), P())), donate_argnums=0)
     compiled = None
-    finite = jax.jit(jax.vmap(lambda p: jnp.all(jnp.stack([jnp.all(jnp.isfinite(x)) for x in jax.tree.leaves(p)]))))
+    replicated = NamedSharding(mesh, P())
+
+    def start(i):  # the first evaluation's index, on every device
+        return jax.make_array_from_callback((), replicated, lambda _: np.int32(i))
+
+    finite = jax.jit(sharded(jax.vmap(lambda p: jnp.all(jnp.stack([jnp.all(jnp.isfinite(x)) for x in jax.tree.leaves(p)]))),
+                             P("agents")))
     compile_s, run_s, checkpoint_s, results, state = 0.0, 0.0, 0.0, [], None
     with _StopOnSignal() as stop:
         for g, group in enumerate(groups):
             padded = group + [group[-1]] * (size - len(group))  # one compiled program for every group
-            hparams = _stack([HParams.from_config(config, k=a["k"], beta=a["beta"]) for a in padded])
-            keys = jnp.stack([jax.random.key(a["seed"]) for a in padded])
+            hparams = _put(_stack([agent_hparams(config, a) for a in padded]), mesh)
+            keys = jax.random.wrap_key_data(_put(np.stack([jax.random.key_data(jax.random.key(a["seed"]))
+                                                           for a in padded]), mesh))
             folder = Path(out) / "checkpoint" / f"group-{g:03d}" if out is not None else None
-            like = jax.eval_shape(init, keys, hparams)
+            like = _like(jax.eval_shape(init, keys, hparams), mesh)
             restored = checkpoint.load_progress(folder, like) if folder is not None else None
             state, metrics, done = restored if restored else (init(keys, hparams), {}, 0)
             if compiled is None:  # one evaluation segment, the program every call runs
                 t0 = time.perf_counter()
-                compiled = run.lower(state, hparams, jnp.int32(0), 1).compile()
+                compiled = run.lower(state, hparams, start(0)).compile()
                 compile_s = time.perf_counter() - t0
             if hasattr(progress, "start"):
                 progress.start(g, len(padded), done)
             collected = [metrics] if metrics else []
             t0 = time.perf_counter()
             for i in range(done, config.num_evals):
-                state, m = compiled(state, hparams, jnp.int32(i))
-                m = jax.device_get(m)
-                bad = ~np.asarray(finite(state.params))
+                state, m = compiled(state, hparams, start(i))
+                m = _fetch(m)
+                bad = ~np.asarray(_fetch(finite(state.params)))
                 for name, v in m.items():
                     if name.startswith("train_") and name != "train_return":
                         bad |= ~np.isfinite(v.reshape(len(padded), -1)).all(axis=1)
@@ -176,6 +233,9 @@ def execute(config: Config, agents: list[dict], out: str | Path | None = None, p
 
 
 def steps_per_second(result) -> float:
+    """Env steps per second summed over agents; NaN when no segment ran (a finished run resumed)."""
+    if result["run_s"] <= 0:
+        return float("nan")
     steps = int(result["metrics"]["env_steps"][0, -1])
-    return steps * len(result["agents"]) / max(result["run_s"], 1e-9)
+    return steps * len(result["agents"]) / result["run_s"]
 

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import argparse
 import csv
+import itertools
 import json
 import sys
 import time
@@ -26,7 +27,7 @@ from tqdm import tqdm
 
 import envs
 from psrl_jax import plots, runner
-from psrl_jax.config import ConfigError, Config, make_config, parse_overrides, to_dict
+from psrl_jax.config import ConfigError, Config, load_yaml, make_config, parse_overrides, to_dict
 from psrl_jax.methods import METHODS
 
 class Progress:
@@ -60,26 +61,37 @@ class Progress:
             self.bar.close()
 
 
-def agent_grid(config: Config, ks=None, betas=None, seeds: int = 1, base_seed: int = 0) -> list[dict]:
-    """The agents of a run: every (k, beta) for every seed. -> list of dicts, one per agent.
+def agent_grid(config: Config, grid: dict | None = None, seeds: int = 1, base_seed: int = 0) -> list[dict]:
+    """The agents of a run: every point of `grid` for every seed. -> list of dicts, one per agent,
+    {"seed": int, "k": ..., "beta": ..., and every other key of `grid`}.
 
-    ks, betas default to the config's (beta is 0 for methods without supervision). An agent's
-    PRNG key depends on its seed alone, so the same seed at a different K or beta starts from
-    the same initialisation and sees the same env randomness.
+    grid maps traced hyperparameters (HParams fields) to lists of values; k and beta default to
+    the config's (beta is 0 for methods without supervision). An agent's PRNG key depends on
+    its seed alone, so the same seed at another grid point starts from the same initialisation
+    and sees the same env randomness.
     """
-    ks = [config.k] if not ks else list(ks)
-    betas = [config.beta if METHODS[config.method].supervised else 0.0] if not betas else list(betas)
-    return [{"k": k, "beta": b, "seed": base_seed + s} for k in ks for b in betas for s in range(seeds)]
+    grid = dict(grid or {})
+    grid.setdefault("k", [config.k])
+    grid.setdefault("beta", [config.beta if METHODS[config.method].supervised else 0.0])
+    names = ["k", "beta", *sorted(set(grid) - {"k", "beta"})]
+    points = itertools.product(*[list(grid[n]) for n in names])
+    return [{"seed": base_seed + s, **dict(zip(names, p))} for p in points for s in range(seeds)]
 
 
-def run(config: Config, ks=None, betas=None, seeds: int = 1, base_seed: int = 0, progress: bool = True,
+def hparam_names(agents: list[dict]) -> list[str]:
+    """The hyperparameter keys of the agents (k, beta, then any swept ones)."""
+    return [n for n in agents[0] if n != "seed"]
+
+
+def run(config: Config, grid: dict | None = None, seeds: int = 1, base_seed: int = 0, progress: bool = True,
         out=None, chunk=None) -> dict:
-    """Train every agent of the grid, vmapped. -> runner.execute's result, plus env steps/s.
+    """Train every agent of the grid (see agent_grid), vmapped. -> runner.execute's result, plus
+    env steps/s.
 
     metrics: name -> np.ndarray [agents, num_evals, ...]; state: the final TrainState (leaves
     with a leading agents axis) when the agents ran as one group.
     """
-    return execute(config, agent_grid(config, ks, betas, seeds, base_seed), out, progress, chunk)
+    return execute(config, agent_grid(config, grid, seeds, base_seed), out, progress, chunk)
 
 
 def execute(config: Config, agents: list[dict], out=None, progress: bool = True, chunk=None) -> dict:
@@ -94,45 +106,56 @@ def execute(config: Config, agents: list[dict], out=None, progress: bool = True,
 
 
 def summarise(result) -> list[dict]:
-    """Final return and state MSE per (k, beta): mean and std over seeds."""
+    """Final return and state MSE per grid point (k, beta, ...): mean and std over seeds."""
+    names = hparam_names(result["agents"])
     groups = defaultdict(list)
     for i, a in enumerate(result["agents"]):
-        groups[(a["k"], a["beta"])].append(i)
+        groups[tuple(a[n] for n in names)].append(i)
     rows = []
     m = result["metrics"]
-    for (k, beta), idx in groups.items():
+    for point, idx in groups.items():
         ret, mse = m["return"][idx, -1], m["state_mse"][idx, -1]
-        rows.append({"k": k, "beta": beta, "seeds": len(idx),
+        rows.append({**dict(zip(names, point)), "seeds": len(idx),
                      "return_mean": float(np.mean(ret)), "return_std": float(np.std(ret)),
                      "state_mse_mean": float(np.mean(mse)), "state_mse_std": float(np.std(mse)),
                      "state_mse_dims_mean": np.mean(m["state_mse_dims"][idx, -1], 0).tolist()})
     return rows
 
 
+def point_label(point: dict) -> str:
+    """{"k": 0, "beta": 1.0} -> "K=0, beta=1"."""
+    return ", ".join(f"{'K' if n == 'k' else n}={v:g}" for n, v in point.items())
+
+
 def write_spec(out: Path, config: Config, agents: list[dict], chunk) -> None:
     """What a resume needs: the resolved config and the agents (written before training)."""
+    if jax.process_index() != 0:  # one process of a multi-host run writes the files
+        return
     out.mkdir(parents=True, exist_ok=True)
     (out / "config.yaml").write_text(yaml.safe_dump(to_dict(config), sort_keys=False))
     (out / "run.json").write_text(json.dumps({"agents": agents, "chunk": chunk}, indent=1))
 
 
 def write_outputs(out: Path, config: Config, result, summary) -> None:
+    if jax.process_index() != 0:  # one process of a multi-host run writes the files
+        return
     m = result["metrics"]
     scalar = [k for k, v in m.items() if v.ndim == 2 and k != "env_steps"]
     n = m["state_mse_dims"].shape[-1]
+    names = hparam_names(result["agents"])
     with open(out / "metrics.csv", "w", newline="") as f:
         w = csv.writer(f)
-        w.writerow(["agent", "seed", "k", "beta", "eval", "env_steps", *scalar, *[f"state_mse_{j}" for j in range(n)]])
+        w.writerow(["agent", "seed", *names, "eval", "env_steps", *scalar, *[f"state_mse_{j}" for j in range(n)]])
         for i, a in enumerate(result["agents"]):
             for e in range(m["env_steps"].shape[1]):
-                w.writerow([i, a["seed"], a["k"], a["beta"], e, int(m["env_steps"][i, e]),
+                w.writerow([i, a["seed"], *[a[n] for n in names], e, int(m["env_steps"][i, e]),
                             *[f"{m[k][i, e]:.6g}" for k in scalar], *[f"{v:.6g}" for v in m["state_mse_dims"][i, e]]])
     info = {key: result[key] for key in ("compile_s", "run_s", "env_steps_per_agent", "env_steps_per_s", "checkpoint_s", "groups", "chunk")}
     info.update(device=jax.devices()[0].device_kind, agents=len(result["agents"]), summary=summary)
     (out / "summary.json").write_text(json.dumps(info, indent=1))
     groups = defaultdict(list)
     for i, a in enumerate(result["agents"]):
-        groups[f"K={a['k']}, beta={a['beta']:g}"].append(i)
+        groups[point_label({n: a[n] for n in names})].append(i)
     curves = {name: {"env_steps": m["env_steps"][idx[0]], "return": m["return"][idx], "state_mse": m["state_mse"][idx]}
               for name, idx in groups.items()}
     plots.learning_curves(curves, out / "curves.png", f"{config.env}: {config.method} ({config.algo})")
@@ -142,9 +165,12 @@ def print_summary(config: Config, result, summary) -> None:
     print(f"\n{config.env} / {config.method} / {config.algo}: {len(result['agents'])} agents, "
           f"{result['env_steps_per_agent']:,} env steps each; compile {result['compile_s']:.1f} s, "
           f"run {result['run_s']:.1f} s, {result['env_steps_per_s']:,.0f} env steps/s summed")
-    print(f"{'K':>3} {'beta':>6} {'seeds':>5}  {'final return':>20}  {'state MSE (raw)':>22}")
+    names = hparam_names(result["agents"])
+    print("".join(f" {'K' if n == 'k' else n:>{max(5, len(n))}}" for n in names)
+          + f" {'seeds':>5}  {'final return':>20}  {'state MSE (raw)':>22}")
     for r in summary:
-        print(f"{r['k']:>3} {r['beta']:>6g} {r['seeds']:>5}  {r['return_mean']:>10.1f} +- {r['return_std']:<7.1f}"
+        print("".join(f" {r[n]:>{max(5, len(n))}g}" for n in names)
+              + f" {r['seeds']:>5}  {r['return_mean']:>10.1f} +- {r['return_std']:<7.1f}"
               f"  {r['state_mse_mean']:>10.4g} +- {r['state_mse_std']:<9.3g}")
 
 
@@ -164,6 +190,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--algo", default=None, help="ddqn or ppo (default: the env's, from its config)")
     p.add_argument("--k", type=_numbers(int), default=None, help="latent features K: an int or a comma list (vmapped)")
     p.add_argument("--beta", type=_numbers(float), default=None, help="supervised weight: a float or a comma list")
+    p.add_argument("--pretrain-frac", type=_numbers(float), default=None,
+                   help="repr-first, policy-first: fraction of training before the switch; a float or a comma list")
     p.add_argument("--seeds", type=int, default=1, help="seeds per (K, beta), vmapped")
     p.add_argument("--seed", type=int, default=0, help="first seed")
     p.add_argument("--total-steps", type=int, default=None, help="env steps per agent")
@@ -177,7 +205,7 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
-def config_from_args(a) -> tuple[Config, list, list]:
+def config_from_args(a) -> tuple[Config, dict]:
     if a.env not in envs.REGISTRY:
         raise ConfigError(f"unknown env {a.env!r}; valid envs: {', '.join(envs.REGISTRY)}")
     if a.seeds < 1:
@@ -204,7 +232,15 @@ def config_from_args(a) -> tuple[Config, list, list]:
     if ks and any(ks) and not method.bottleneck:
         raise ConfigError(f"--k has no effect with method {config.method} (no latent head); "
                           "methods with one: " + ", ".join(m for m, v in METHODS.items() if v.bottleneck))
-    return config, ks, betas
+    fracs = a.pretrain_frac or None
+    if fracs and not method.pretrain:
+        raise ConfigError(f"--pretrain-frac has no effect with method {config.method}; "
+                          "methods with one: " + ", ".join(m for m, v in METHODS.items() if v.pretrain))
+    for f in fracs or []:
+        if not 0 <= f <= 1:
+            raise ConfigError(f"--pretrain-frac must be in [0, 1]; got {f}")
+    grid = {name: values for name, values in (("k", ks), ("beta", betas), ("pretrain_frac", fracs)) if values}
+    return config, grid
 
 
 def print_plan(config: Config, agents: list[dict], chunk) -> int:
@@ -233,10 +269,12 @@ def main(argv=None) -> int:
             spec = json.loads((out / "run.json").read_text())
             agents, chunk = spec["agents"], spec["chunk"]
         else:
+            if a.env is None and a.config:  # a config written by a run or a sweep names its env
+                a.env = load_yaml(a.config).get("env")
             if a.env is None:
                 raise ConfigError(f"--env is required; valid envs: {', '.join(envs.REGISTRY)}")
-            config, ks, betas = config_from_args(a)
-            agents = agent_grid(config, ks, betas, a.seeds, a.seed)
+            config, grid = config_from_args(a)
+            agents = agent_grid(config, grid, a.seeds, a.seed)
             chunk = a.chunk
             if chunk is not None and chunk < 1:
                 raise ConfigError(f"--chunk must be >= 1; got {chunk}")

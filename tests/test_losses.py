@@ -42,6 +42,33 @@ def test_ddqn_loss_by_hand():
     np.testing.assert_allclose(grad, expected, rtol=1e-6)
 
 
+def test_adqn_loss_by_hand():
+    q = jnp.array([[1.0, 2.0], [0.0, -1.0]])  # acting Q(o, .)
+    critic_q = jnp.array([[3.0, 1.0], [2.0, 0.0]])  # Qbar(o, s, .)
+    critic_target = jnp.array([[2.0, 2.0], [1.0, -3.0]])  # target Qbar(o, s, .)
+    q_next_target = jnp.array([[0.0, 5.0], [7.0, 1.0]])  # target Q(o', .): argmax 1, 0
+    critic_next_target = jnp.array([[10.0, 20.0], [30.0, 40.0]])  # target Qbar(o', s', .)
+    action, reward, terminated = jnp.array([0, 1]), jnp.array([1.0, 2.0]), jnp.array([False, True])
+    # Critic targets: 1 + 0.5 * 20 = 11; 2 (terminated). Taken critic values: 3, 0.
+    critic = ((3 - 11) ** 2 + (0 - 2) ** 2) / 2
+    # Actor: every action of Q(o, .) against the target critic.
+    actor = ((1 - 2) ** 2 + (2 - 2) ** 2 + (0 - 1) ** 2 + (-1 + 3) ** 2) / 4
+    loss, aux = losses.adqn_loss(q, critic_q, critic_target, q_next_target, critic_next_target, action, reward,
+                                 terminated, 0.5)
+    assert float(loss) == pytest.approx((critic + actor) / 2)
+    assert float(aux["td_loss"]) == pytest.approx(critic) and float(aux["actor_loss"]) == pytest.approx(actor)
+    # The mask drops a transition from the critic's term only (the actor's needs no o').
+    masked, aux = losses.adqn_loss(q, critic_q, critic_target, q_next_target, critic_next_target, action, reward,
+                                   terminated, 0.5, jnp.array([0.0, 1.0]))
+    assert float(masked) == pytest.approx((4 + actor) / 2)
+    # Targets are constants: the actor's gradient is (Q - Qbar_target) / (B A), the critic's
+    # (Qbar - y) / B on the taken actions, each halved by the mean of the two terms.
+    gq, gc = jax.grad(lambda q, c: losses.adqn_loss(q, c, critic_target, q_next_target, critic_next_target, action,
+                                                    reward, terminated, 0.5)[0], argnums=(0, 1))(q, critic_q)
+    np.testing.assert_allclose(gq, 0.5 * 2 * (q - critic_target) / 4, rtol=1e-6)
+    np.testing.assert_allclose(gc, [[0.5 * 2 * (3 - 11) / 2, 0.0], [0.0, 0.5 * 2 * (0 - 2) / 2]], rtol=1e-6)
+
+
 def test_gae_matches_a_direct_loop():
     rng = np.random.default_rng(0)
     T, E = 13, 3
@@ -91,6 +118,11 @@ def test_psrl_loss_adds_beta_times_the_supervised_loss():
     sup = (jnp.float32(0.5), {"state_mse": jnp.float32(0.5)})
     total, aux = losses.psrl_loss(rl, sup, 3.0)
     assert float(total) == 3.5 and float(aux["rl_loss"]) == 2.0 and float(aux["state_mse"]) == 0.5
+
+
+def test_psrl_loss_rl_weight_switches_the_rl_loss_off():
+    loss, aux = losses.psrl_loss((jnp.float32(3.0), {}), (jnp.float32(2.0), {}), 0.5, rl_weight=0.0)
+    assert float(loss) == pytest.approx(1.0) and float(aux["rl_loss"]) == pytest.approx(3.0)
 
 
 def test_gaussian_log_prob_and_entropy():

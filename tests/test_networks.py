@@ -11,7 +11,7 @@ from flax.traverse_util import flatten_dict
 
 from psrl_jax import losses
 from psrl_jax.methods import METHODS
-from psrl_jax.networks import ActorCritic, QNetwork, Torso, im2col_conv
+from psrl_jax.networks import ActorCritic, QNetwork, Torso, im2col_conv, keep_frozen
 
 CONV = ((8, 4, 2), (8, 3, 1))
 
@@ -92,3 +92,44 @@ def test_supervision_reaches_g_only_when_beta_is_positive(beta):
     # The RL loss alone reaches g too: the paper trains g and pi jointly.
     rl_grad = jax.grad(total)(params, 0.0)["params"]["torso"]["Dense_0"]["kernel"]
     assert float(jnp.abs(rl_grad).max()) > 0
+
+
+@pytest.mark.parametrize("net_cls,method,critic", [(QNetwork, "adqn", "critic_q"), (ActorCritic, "appo", "value")])
+def test_asymmetric_critics_read_s_and_actors_do_not(net_cls, method, critic):
+    net = net_cls(_torso(method), 2)
+    obs = _frames()
+    s = jax.random.normal(jax.random.key(1), (5, 4))
+    params = net.init(jax.random.key(0), obs, 0, s)
+    a, b = net.apply(params, obs, 0, s), net.apply(params, obs, 0, s + 1.0)
+    actor = "q" if critic == "critic_q" else "actor"
+    assert np.array_equal(a[actor], b[actor])
+    assert np.all(np.abs(np.asarray(a[critic] - b[critic])) > 0)
+    # The symmetric method's critic ignores s.
+    sym = net_cls(_torso("e2e"), 2)
+    p = sym.init(jax.random.key(0), obs, 0, s)
+    assert np.array_equal(sym.apply(p, obs, 0, s)["q" if critic == "critic_q" else "value"],
+                          sym.apply(p, obs, 0, s + 1.0)["q" if critic == "critic_q" else "value"])
+
+
+def test_policy_first_heads_read_s_while_pretraining():
+    net = QNetwork(_torso("policy-first"), 2)
+    obs = _frames()
+    s = jax.random.normal(jax.random.key(1), (5, 4))
+    params = net.init(jax.random.key(0), obs, 0, s)
+    on_s = jax.jit(lambda o, x, flag: net.apply(params, o, 0, x, flag)["q"])
+    # Reading s: other frames give the same Q; reading g(o): other s gives the same Q.
+    assert np.array_equal(on_s(obs, s, True), on_s(_frames(seed=3), s, True))
+    assert np.array_equal(on_s(obs, s, False), on_s(obs, s + 1.0, False))
+    assert not np.allclose(on_s(obs, s, True), on_s(obs, s, False))
+
+
+def test_keep_frozen_puts_back_the_torso_or_the_heads():
+    net = QNetwork(_torso(), 2)
+    old = net.init(jax.random.key(0), _frames(), 0)
+    new = jax.tree.map(lambda x: x + 1.0, old)
+    for freeze_torso, freeze_heads in [(True, False), (False, True)]:
+        kept = flatten_dict(keep_frozen(new, old, jnp.bool_(freeze_torso), jnp.bool_(freeze_heads))["params"])
+        for path, value in kept.items():
+            frozen = freeze_torso if path[0] == "torso" else freeze_heads
+            expected = flatten_dict(old["params"] if frozen else new["params"])[path]
+            assert np.array_equal(value, expected), path

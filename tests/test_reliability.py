@@ -68,7 +68,7 @@ def test_same_config_and_seed_give_bit_identical_metrics():
 
 def test_chunks_equal_the_chunks_run_by_hand():
     config = make_config("cartpole", overrides={**TINY, "total_steps": 96, "num_evals": 2})
-    agents = train.agent_grid(config, [0, 1], [1.0], seeds=1)
+    agents = train.agent_grid(config, {"k": [0, 1], "beta": [1.0]}, seeds=1)
     chunked = runner.execute(config, agents, chunk=1)
     assert chunked["groups"] == 2
     for i, agent in enumerate(agents):

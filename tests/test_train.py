@@ -26,7 +26,7 @@ TINY_PPO = {**TINY, "total_steps": 64, "rollout_len": 8, "minibatches": 2, "epoc
 @pytest.fixture(scope="module")
 def k_grid_run():
     config = make_config("cartpole", overrides=TINY_DDQN)
-    return config, train.run(config, ks=[0, 2], seeds=2, progress=False)
+    return config, train.run(config, {"k": [0, 2]}, seeds=2, progress=False)
 
 
 def _agent(result, k, seed):
@@ -45,7 +45,7 @@ def test_vmapped_seeds_differ(k_grid_run):
 
 def test_a_vmapped_k_axis_equals_separate_runs(k_grid_run):
     config, grid = k_grid_run
-    alone = train.run(config, ks=[2], seeds=1, progress=False)
+    alone = train.run(config, {"k": [2]}, seeds=1, progress=False)
     i = _agent(grid, 2, 0)
     for name in ("train_td_loss", "train_state_mse", "return", "state_mse", "env_steps"):
         np.testing.assert_allclose(grid["metrics"][name][i], alone["metrics"][name][0], rtol=1e-4, err_msg=name)

@@ -45,6 +45,19 @@ def restore(path: str | Path, like=None):
                         raw, like)
 
 
+def restore_part(path: str | Path, name: str):
+    """Read only the entry `name` of a tree saved by `save` (e.g. "params", without a replay
+    buffer of gigabytes), onto the first local device; PRNG keys come back as raw uint32 data."""
+    path = Path(path).resolve()
+    checkpointer = ocp.PyTreeCheckpointer()
+    shapes = checkpointer.metadata(path).item_metadata.tree[name]
+    item = {name: jax.tree.map(lambda m: jax.ShapeDtypeStruct(m.shape, m.dtype), shapes)}
+    device = jax.sharding.SingleDeviceSharding(jax.local_devices()[0])
+    args = ocp.args.PyTreeRestore(item=item, restore_args=jax.tree.map(lambda _: ocp.ArrayRestoreArgs(sharding=device), item),
+                                  partial_restore=True)
+    return checkpointer.restore(path, args=args)[name]
+
+
 def save_progress(folder: str | Path, state, metrics: dict, evals_done: int) -> None:
     """Checkpoint a group of agents after `evals_done` evaluations; metrics: name -> [agents, evals_done, ...]."""
     folder = Path(folder)

@@ -51,8 +51,8 @@ def make_train(config: Config, progress=None):
     def optimizer(hp):
         return optax.chain(optax.clip_by_global_norm(config.max_grad_norm), optax.adam(hp.lr))
 
-    def phase(ts: TrainState, hp) -> methods.Phase:
-        return methods.phase(method, hp.pretrain_frac, ts.env_steps / config.total_steps)
+    def phase(hp, env_steps) -> methods.Phase:
+        return methods.phase(method, hp.pretrain_frac, env_steps / config.total_steps)
 
     def epsilon(hp, env_steps, ph):
         frac = jnp.clip((env_steps - ph.rl_start * config.total_steps) / hp.eps_decay_steps, 0.0, 1.0)
@@ -99,7 +99,7 @@ def make_train(config: Config, progress=None):
         return losses.psrl_loss(rl, sup, hp.beta * ph.supervised, ph.rl)
 
     def update(ts: TrainState, hp):
-        ph = phase(ts, hp)
+        ph = phase(hp, ts.env_steps)
         eps = epsilon(hp, ts.env_steps, ph)
         ts, (ret_sum, ended) = jax.lax.scan(lambda t, _: env_step(t, hp, eps, ph), ts, None, config.train_every)
         key, k_sample = jax.random.split(ts.key)
@@ -124,18 +124,17 @@ def make_train(config: Config, progress=None):
                         env_state=env_state, obs=obs, buffer=buffer.init(example), key=key,
                         env_steps=jnp.int32(0), updates=jnp.int32(0), episode_return=jnp.zeros(E))
         # Fill the buffer with random actions (epsilon = 1) before learning starts.
-        ts, _ = jax.lax.scan(lambda t, _: env_step(t, hp, 1.0, phase(t, hp)), ts, None, sizes["prefill_iters"])
+        ts, _ = jax.lax.scan(lambda t, _: env_step(t, hp, 1.0, phase(hp, t.env_steps)), ts, None, sizes["prefill_iters"])
         return ts
 
-    episodes = make_evaluate(env, config.eval_envs, scale, method.bottleneck)
-
-    def evaluate(ts: TrainState, hp, key):
-        ph = phase(ts, hp)
+    def policy(params, hp, env_steps):
+        ph = phase(hp, env_steps)
 
         def greedy(obs, s):
-            out = net.apply(ts.params, obs, hp.k, s, ph.state_input)
+            out = net.apply(params, obs, hp.k, s, ph.state_input)
             return jnp.argmax(out["q"], -1), out["state"]
 
-        return episodes(greedy, key)
+        return greedy
 
-    return make_loop(init, update, sizes["updates_per_eval"], evaluate, config.num_evals, progress)
+    episodes = make_evaluate(env, config.eval_envs, scale, method.bottleneck)
+    return make_loop(init, update, sizes["updates_per_eval"], policy, episodes, config.num_evals, progress)

@@ -14,6 +14,9 @@ class Trainer(NamedTuple):
     init(key, hparams) -> TrainState
     run(state, hparams, start, count) -> (state, metrics): evaluations start .. start + count - 1
         (`count` static, `start` may be traced), every metric with a leading [count] axis.
+    policy(params, hparams, env_steps) -> act(obs [B, ...], s f32[B, n]) -> (env action [B, ...],
+        g f32[B, n] in units of s / state_scale): the evaluation policy (greedy or mean action)
+        after env_steps steps of training (the two-stage methods act differently per phase).
     trainer(key, hparams) = run(init(key, hparams), hparams, 0, num_evals): the whole training.
     Running the evaluations in several `run` calls gives the same result as one call, which is
     what checkpointing between calls relies on.
@@ -23,18 +26,19 @@ class Trainer(NamedTuple):
     run: Callable
     num_evals: int
     updates_per_eval: int
+    policy: Callable
 
     def __call__(self, key, hparams):
         return self.run(self.init(key, hparams), hparams, 0, self.num_evals)
 
 
-def make_loop(init: Callable, update: Callable, updates_per_eval: int, evaluate: Callable, num_evals: int,
-              progress: Callable | None = None) -> Trainer:
+def make_loop(init: Callable, update: Callable, updates_per_eval: int, policy: Callable, episodes: Callable,
+              num_evals: int, progress: Callable | None = None) -> Trainer:
     """Build the Trainer from an algorithm's pieces.
 
     init(key, hparams) -> TrainState; update(state, hparams) -> (state, metrics of f32[]), with
     "ret_sum" and "ended" (returns and count of the training episodes that ended);
-    evaluate(state, hparams, key) -> metrics. Between evaluations `updates_per_eval` updates
+    policy as Trainer.policy; episodes(act, key) -> metrics (evaluate.make_evaluate). Between evaluations `updates_per_eval` updates
     run in a `lax.scan`; their metrics are averaged and "train_return" is the mean return of
     the training episodes that ended (NaN if none). progress(i, metrics) is called on the host
     after evaluation i (once per agent under vmap).
@@ -53,7 +57,8 @@ def make_loop(init: Callable, update: Callable, updates_per_eval: int, evaluate:
     def run(state, hparams, start, count: int):
         def body(state, i):
             state, train_metrics = segment(state, hparams)
-            metrics = {**evaluate(state, hparams, jax.random.fold_in(state.eval_key, i)),
+            act = policy(state.params, hparams, state.env_steps)
+            metrics = {**episodes(act, jax.random.fold_in(state.eval_key, i)),
                        **train_metrics, "env_steps": state.env_steps}
             if progress is not None:
                 jax.debug.callback(progress, i, metrics)
@@ -61,4 +66,4 @@ def make_loop(init: Callable, update: Callable, updates_per_eval: int, evaluate:
 
         return jax.lax.scan(body, state, start + jnp.arange(count))
 
-    return Trainer(init_state, run, num_evals, updates_per_eval)
+    return Trainer(init_state, run, num_evals, updates_per_eval, policy)

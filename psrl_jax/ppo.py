@@ -54,8 +54,8 @@ def make_train(config: Config, progress=None):
     def optimizer(hp):
         return optax.chain(optax.clip_by_global_norm(config.max_grad_norm), optax.adam(hp.lr, eps=1e-5))
 
-    def phase(ts: TrainState, hp) -> methods.Phase:
-        return methods.phase(method, hp.pretrain_frac, ts.env_steps / config.total_steps)
+    def phase(hp, env_steps) -> methods.Phase:
+        return methods.phase(method, hp.pretrain_frac, env_steps / config.total_steps)
 
     def rollout_step(ts: TrainState, hp, ph):
         key, k_act, k_env = jax.random.split(ts.key, 3)
@@ -84,7 +84,7 @@ def make_train(config: Config, progress=None):
         return losses.psrl_loss(rl, sup, hp.beta * ph.supervised, ph.rl)
 
     def update(ts: TrainState, hp):
-        ph = phase(ts, hp)
+        ph = phase(hp, ts.env_steps)
         ts, traj = jax.lax.scan(lambda t, _: rollout_step(t, hp, ph), ts, None, T)  # leaves [T, E, ...]
         last_value = net.apply(ts.params, ts.obs, hp.k, jax.vmap(env.true_state)(ts.env_state), ph.state_input)["value"]
         next_value = jnp.concatenate([traj["value"][1:], last_value[None]])
@@ -124,15 +124,14 @@ def make_train(config: Config, progress=None):
                           env_state=env_state, obs=obs, buffer=None, key=key, env_steps=jnp.int32(0),
                           updates=jnp.int32(0), episode_return=jnp.zeros(E))
 
-    episodes = make_evaluate(env, config.eval_envs, scale, method.bottleneck)
-
-    def evaluate(ts: TrainState, hp, key):
-        ph = phase(ts, hp)
+    def policy(params, hp, env_steps):
+        ph = phase(hp, env_steps)
 
         def mode(obs, s):
-            out = net.apply(ts.params, obs, hp.k, s, ph.state_input)
+            out = net.apply(params, obs, hp.k, s, ph.state_input)
             return to_env(distributions.mode(out["actor"], discrete)), out["state"]
 
-        return episodes(mode, key)
+        return mode
 
-    return make_loop(init, update, sizes["updates_per_eval"], evaluate, config.num_evals, progress)
+    episodes = make_evaluate(env, config.eval_envs, scale, method.bottleneck)
+    return make_loop(init, update, sizes["updates_per_eval"], policy, episodes, config.num_evals, progress)

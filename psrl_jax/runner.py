@@ -15,6 +15,7 @@ the same code with a mesh of one.
 
 from __future__ import annotations
 
+import json
 import os
 import signal
 import time
@@ -41,12 +42,20 @@ class Interrupted(Exception):
         self.folder, self.evals_done = folder, evals_done
 
 
-class NonFinite(Exception):
+class RunFailed(Exception):
+    """A run that cannot go on; the message says why and what to change."""
+
+
+class NonFinite(RunFailed):
     """A loss or a parameter became NaN or infinite."""
 
 
-class MemoryTooSmall(Exception):
+class MemoryTooSmall(RunFailed):
     """Not even one agent fits in the device's memory."""
+
+
+class PlanMismatch(RunFailed):
+    """A resumed run's checkpoints were made with groups this machine cannot run."""
 
 
 class _StopOnSignal:
@@ -152,6 +161,23 @@ def agent_hparams(config: Config, agent: dict) -> HParams:
     return HParams.from_config(config, **{n: v for n, v in agent.items() if n != "seed"})
 
 
+def _group_size(config: Config, trainer, num_agents: int, chunk, out) -> int:
+    """The agents per group: planned on the first run and kept in out/checkpoint/plan.json, so
+    that a resume (perhaps on a device with other memory) finds the groups its checkpoints hold."""
+    plan = Path(out) / "checkpoint" / "plan.json" if out is not None else None
+    if plan is not None and plan.is_file():
+        size = json.loads(plan.read_text())["agents_per_group"]
+        if size % jax.device_count():
+            raise PlanMismatch(f"{out} was checkpointed in groups of {size} agents, which do not split over "
+                               f"{jax.device_count()} devices; resume it on {size} devices or a divisor of {size}")
+        return size
+    size = plan_chunks(config, trainer, num_agents, chunk)
+    if plan is not None and jax.process_index() == 0:
+        plan.parent.mkdir(parents=True, exist_ok=True)
+        plan.write_text(json.dumps({"agents_per_group": size}))
+    return size
+
+
 def execute(config: Config, agents: list[dict], out: str | Path | None = None, progress=None,
             chunk: int | None = None, checkpoint_every: int | None = None) -> dict:
     """Train `agents`; -> dict(agents, metrics name -> np.ndarray [agents, num_evals, ...],
@@ -164,7 +190,7 @@ def execute(config: Config, agents: list[dict], out: str | Path | None = None, p
     """
     trainer = TRAINERS[config.algo].make_train(config, progress)
     every = checkpoint_every or config.checkpoint_every
-    size = plan_chunks(config, trainer, len(agents), chunk)
+    size = _group_size(config, trainer, len(agents), chunk, out)
     groups = [agents[i: i + size] for i in range(0, len(agents), size)]
     mesh = agent_mesh()
 

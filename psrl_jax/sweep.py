@@ -329,7 +329,7 @@ def main(argv=None) -> int:
     except runner.Interrupted as e:
         print(f"\n{e}. Resume with: python -m psrl_jax.sweep --resume {out}", file=sys.stderr)
         return 130
-    except (runner.NonFinite, runner.MemoryTooSmall) as e:
+    except runner.RunFailed as e:
         print(f"\nerror: {e}", file=sys.stderr)
         return 3
     rows = table(result, keys)

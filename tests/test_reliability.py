@@ -83,7 +83,7 @@ def test_a_non_finite_loss_stops_the_run_naming_the_agent(tmp_path, capsys):
     err = capsys.readouterr().err
     assert code == 3 and "non-finite loss or parameters for agent seed 5, k=0, beta=1" in err
     assert "evaluation segment 0" in err
-    assert not (tmp_path / "r" / "checkpoint").exists()  # nothing bad was saved
+    assert not list((tmp_path / "r" / "checkpoint").glob("group-*"))  # no state was saved, the bad one least
 
 
 def test_memory_plan_chunks_and_refuses_what_cannot_fit(monkeypatch):

@@ -1,0 +1,134 @@
+"""Read a trained agent's state predictor back: its (g(o), s) pairs on fresh episodes, and a
+linear probe of g (least squares from g to s, with a bias), for the paper's Table 1.
+
+    rows = probe.probe_run("runs/cartpole", agents=[0, 1], episodes=32)   # one dict per agent:
+    rows[0]["raw_mse"], rows[0]["probe_mse"]      # g(o) against s; the probe, both on held-out episodes
+
+    collect = jax.vmap(probe.make_collect(config, episodes))   # jittable: (params, hparams, key) -> g, s, mask
+    g, s = probe.pairs(collect(params, k, keys), 0)            # agent 0's steps: f64[N, n] each, raw units
+    probe.linear_probe(g_fit, s_fit, g, s)                     # fit on some episodes, score on others
+
+The rollout (`make_collect`) is a pure, jittable function of one agent's parameters, vmapped
+over agents; it steps episodes exactly as `evaluate.make_evaluate` does, with the greedy
+(DDQN) or mean (PPO) action, so with the evaluation's key it sees the evaluation's episodes.
+The fit runs on the host in float64: an unsupervised embedding can be large and nearly
+collinear, which float32 normal equations would not survive.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+import envs
+from psrl_jax import checkpoint, runner
+from psrl_jax.config import Config, make_config
+from psrl_jax.methods import METHODS
+
+
+def make_collect(config: Config, episodes: int):
+    """Build collect(params, hparams, key) -> {"g": f32[T, episodes, n] (raw units: g(o) *
+    state_scale), "s": f32[T, episodes, n], "mask": f32[T, episodes] (1 while the episode
+    runs)}, T the env's episode length, with the trainer's evaluation policy at the end of
+    training. Each episode runs until it ends; the loop stops when all have."""
+    policy = runner.TRAINERS[config.algo].make_train(config).policy
+    env = envs.make(config.env, image_size=config.image_size, frame_stack=config.frame_stack,
+                    pixels=METHODS[config.method].pixels)
+    scale = jnp.asarray(config.state_scale or (1.0,) * env.state_size, jnp.float32)
+    max_steps = int(env.default_params.max_steps_in_episode)
+    n = env.state_size
+
+    def collect(params, hparams, key):
+        act = policy(params, hparams, config.total_steps)
+        key, k_reset = jax.random.split(key)
+        obs, state = jax.vmap(env.reset)(jax.random.split(k_reset, episodes))
+
+        def step(carry):
+            t, key, obs, state, alive, g, s, mask = carry
+            key, k_env = jax.random.split(key)
+            true = jax.vmap(env.true_state)(state)
+            action, pred = act(obs, true)
+            g, s, mask = g.at[t].set(pred * scale), s.at[t].set(true), mask.at[t].set(alive)
+            obs, state, _, terminated, truncated, _ = jax.vmap(env.step)(
+                jax.random.split(k_env, episodes), state, action)
+            alive = alive * (1.0 - jnp.logical_or(terminated, truncated))
+            return t + 1, key, obs, state, alive, g, s, mask
+
+        def running(carry):  # stop once every episode has ended
+            return jnp.logical_and(carry[0] < max_steps, jnp.any(carry[4] > 0))
+
+        zeros = jnp.zeros((max_steps, episodes, n))
+        init = (0, key, obs, state, jnp.ones(episodes), zeros, zeros, jnp.zeros((max_steps, episodes)))
+        *_, g, s, mask = jax.lax.while_loop(running, step, init)
+        return {"g": g, "s": s, "mask": mask}
+
+    return collect
+
+
+def pairs(data: dict, agent: int) -> tuple[np.ndarray, np.ndarray]:
+    """One agent's (g, s) at every step of its episodes: f64[N, n] each (N steps in all)."""
+    keep = np.asarray(data["mask"][agent]) > 0
+    return (np.asarray(data["g"][agent], np.float64)[keep], np.asarray(data["s"][agent], np.float64)[keep])
+
+
+def raw_mse(g: np.ndarray, s: np.ndarray) -> float:
+    """Mean squared error of g against s over every step and dimension, as the paper's Table 1."""
+    return float(np.mean(np.square(g - s)))
+
+
+def fit_affine(g: np.ndarray, s: np.ndarray) -> np.ndarray:
+    """Least squares with a bias: W f64[m + 1, n] minimising |g W[:-1] + W[-1] - s|^2 over the
+    rows of g f[N, m], s f[N, n] (the minimum-norm W where g is rank deficient)."""
+    x = np.concatenate([g, np.ones((len(g), 1))], axis=1).astype(np.float64)
+    return np.linalg.lstsq(x, np.asarray(s, np.float64), rcond=None)[0]
+
+
+def affine(w: np.ndarray, g: np.ndarray) -> np.ndarray:
+    """The probe's prediction of s from g f[N, m] -> f64[N, n]."""
+    return np.asarray(g, np.float64) @ w[:-1] + w[-1]
+
+
+def linear_probe(g_fit, s_fit, g_test, s_test) -> float:
+    """Test MSE (as raw_mse) of the affine map from g to s fitted on (g_fit, s_fit), scored on (g_test, s_test)."""
+    return raw_mse(affine(fit_affine(g_fit, s_fit), g_test), s_test)
+
+
+def restore_params(run_dir: str | Path, agents: list[int]):
+    """The final parameters of `agents` (indices into the run's run.json) from the run's
+    checkpoints, with a leading axis [len(agents)]. Only the parameters are read: the rest of
+    a TrainState (DDQN's replay buffer) can be gigabytes per agent."""
+    run_dir = Path(run_dir)
+    size = json.loads((run_dir / "summary.json").read_text())["chunk"]  # agents per group, as the runner split them
+    groups = {}
+    for g in sorted({i // size for i in agents}):
+        folder = run_dir / "checkpoint" / f"group-{g:03d}"
+        done = json.loads((folder / "progress.json").read_text())["evals_done"]
+        groups[g] = checkpoint.restore_part(folder / f"evals-{done:04d}", "params")
+    chosen = [jax.tree.map(lambda p: p[i % size], groups[i // size]) for i in agents]
+    return jax.tree.map(lambda *x: jnp.stack(x), *chosen)
+
+
+def probe_run(run_dir: str | Path, agents: list[int], episodes: int, seed: int = 0) -> list[dict]:
+    """Probe `agents` (indices into run.json) of the finished run in run_dir. Each agent rolls
+    out `episodes` episodes to fit the probe on and `episodes` held-out ones, from keys of
+    `seed` and the agent's own seed. -> one dict per agent: its run.json entry, and
+    raw_mse (g(o) against s on the held-out episodes), probe_mse (the linear probe fitted on
+    the first episodes, scored on the held-out ones), fit_steps, test_steps."""
+    run_dir = Path(run_dir)
+    config = make_config(config_file=run_dir / "config.yaml")
+    spec = [json.loads((run_dir / "run.json").read_text())["agents"][i] for i in agents]
+    params = restore_params(run_dir, agents)
+    hparams = jax.tree.map(lambda *x: jnp.stack(x), *[runner.agent_hparams(config, a) for a in spec])
+    keys = jnp.stack([jax.random.split(jax.random.fold_in(jax.random.key(seed), a["seed"])) for a in spec])
+    collect = jax.jit(jax.vmap(make_collect(config, episodes)))
+    fit, test = (jax.device_get(collect(params, hparams, keys[:, j])) for j in (0, 1))  # fit, held-out episodes
+    rows = []
+    for i, agent in enumerate(spec):
+        (g_fit, s_fit), (g, s) = pairs(fit, i), pairs(test, i)
+        rows.append({**agent, "raw_mse": raw_mse(g, s), "probe_mse": linear_probe(g_fit, s_fit, g, s),
+                     "fit_steps": len(g_fit), "test_steps": len(g)})
+    return rows

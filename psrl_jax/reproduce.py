@@ -1,0 +1,627 @@
+"""Reproduce the paper's experiments: every method on every env, Figures 2-5, Table 1, a report.
+
+    python -m psrl_jax.reproduce                                  # six envs, 8 seeds, configs/<env>.yaml budgets
+    python -m psrl_jax.reproduce --envs cartpole,pendulum --seeds 4 --out results/
+    python -m psrl_jax.reproduce --envs cartpole --seeds 2 --total-steps 20000 --set image_size=32
+
+Per env, six cells, each one compiled program vmapped over seeds (and its grid), each a
+training run folder out/<env>/<cell>/ as `psrl_jax.train` writes it:
+    true-state, e2e, adqn (DDQN envs) or appo (PPO envs),
+    psrl          K in {0, 1, 2, 4} x beta in {0, config beta}: PSRL-K, and E2E-(K+n) (beta 0),
+    repr-first, policy-first    pretrain_frac in {0.5, 0.25, 0.1}.
+A finished cell (summary.json) is skipped on a rerun, an interrupted one resumed from its
+checkpoints; a folder holding another config or grid is refused. Then, from the cells' own
+files (so a rerun that trains nothing writes them again), writes:
+    out/<env>/psrl/probe.json   Table 1's per-agent numbers: test MSE of g(o) for PSRL-0 and
+                                E2E-(0+n), and a linear probe of each g (probe.py)
+    out/figures/fig2_ddqn.png, fig3_ppo.png              the paper's Figures 2 and 3: return
+        against env steps, mean and +- std over seeds; a row per env, columns PSRL-0 and the
+        baselines, PSRL-K over K, E2E-(K+n) beside PSRL-K
+    out/figures/fig4_ablations_ddqn.png, fig5_ablations_ppo.png    Figures 4 and 5: PSRL-0,
+        repr-first and policy-first; a row per env, a column per pretrain_frac
+    out/table1.csv, out/table1.md   Table 1, mean +- std over seeds, beside the paper's
+    out/report.md                   the paper's claims env by env, each with our numbers and
+                                    a verdict computed from them
+    out/timing.json                 wall, compile and run time per cell and per env
+Figures and rows cover every env folder under out, not only the envs of this invocation.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import sys
+import time
+from collections import defaultdict
+from pathlib import Path
+from typing import NamedTuple
+
+import jax
+import matplotlib
+import numpy as np
+import yaml
+
+import envs
+from psrl_jax import probe, runner, train
+from psrl_jax.config import DEFAULT_ALGO, Config, ConfigError, make_config, parse_overrides, to_dict
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+
+ENVS = ("acrobot", "cartpole", "mountaincar", "pendulum", "cartpole-continuous", "reacher")  # Figures 2, 3 order
+TITLES = {"acrobot": "Acrobot", "cartpole": "CartPole", "mountaincar": "Mountain Car", "pendulum": "Pendulum",
+          "cartpole-continuous": "Continuous CartPole", "reacher": "Reacher"}
+CELLS = ("true-state", "e2e", "adqn", "appo", "psrl", "repr-first", "policy-first")  # folder names; tables' order
+KS = (0, 1, 2, 4)
+FRACS = (0.5, 0.25, 0.1)
+PROBE_EPISODES = 32  # episodes per agent to fit the probe on, and as many held out to score it
+PROBE_SEED = 1
+# Paper Table 1, test MSE of PSRL-0 and of E2E (mean, std), in the order of its rows.
+PAPER_TABLE1 = {"acrobot": ((0.78, 0.27), (16260, 7435)), "mountaincar": ((0.0003, 0.0001), (337, 37)),
+                "cartpole": ((0.20, 0.005), (56, 5.6)), "reacher": ((0.30, 0.13), (0.88, 0.13)),
+                "cartpole-continuous": ((0.05, 0.001), (805, 146)), "pendulum": ((1.04, 0.18), (134, 21))}
+FIGURES = ((2, "main", "ddqn", "fig2_ddqn.png"), (3, "main", "ppo", "fig3_ppo.png"),
+           (4, "ablations", "ddqn", "fig4_ablations_ddqn.png"), (5, "ablations", "ppo", "fig5_ablations_ppo.png"))
+SOLVED = {"acrobot": -100.0, "cartpole": 475.0}  # Gym's reward thresholds of Acrobot-v1 and CartPole-v1
+
+
+class Cell(NamedTuple):
+    name: str  # the folder under out/<env>/
+    config: Config
+    grid: dict  # traced hyperparameters -> values, vmapped (train.agent_grid)
+
+
+def plan(env: str, overrides: dict) -> list[Cell]:
+    """The six cells of `env`: configs/<env>.yaml < overrides, one method each. Raises ConfigError."""
+    if "method" in overrides:
+        raise ConfigError("--set method=... does not apply: reproduce runs every method")
+    base = make_config(env, overrides=overrides)
+    if base.beta <= 0:
+        raise ConfigError(f"beta must be > 0 for PSRL-K (beta 0 is E2E-(K+n)); got {base.beta}")
+
+    def config(method):
+        return make_config(env, overrides={**overrides, "method": method})
+
+    asym = "adqn" if base.algo == "ddqn" else "appo"
+    fracs = {"pretrain_frac": list(FRACS)}
+    return [Cell("true-state", config("true-state"), {}), Cell("e2e", config("e2e"), {}),
+            Cell("psrl", config("psrl"), {"k": [k for k in KS if k <= base.k_max], "beta": [0.0, base.beta]}),
+            Cell(asym, config(asym), {}), Cell("repr-first", config("repr-first"), fracs),
+            Cell("policy-first", config("policy-first"), fracs)]
+
+
+def check_folder(folder: Path, config: Config, agents: list[dict]) -> None:
+    """Refuse a cell folder that holds a run of another config or other agents: skipping or
+    resuming it would mix two experiments."""
+    if not (folder / "run.json").is_file():
+        return
+    old = to_dict(make_config(config_file=folder / "config.yaml"))
+    changed = [f"{k} {old[k]!r} there, {v!r} now" for k, v in to_dict(config).items() if old[k] != v]
+    if json.loads((folder / "run.json").read_text())["agents"] != json.loads(json.dumps(agents)):
+        changed.append("other agents (seeds or grid)")
+    if changed:
+        raise ConfigError(f"{folder} holds a run of another experiment ({'; '.join(changed)}); "
+                          "delete it or choose another --out")
+
+
+def load_timing(out: Path) -> dict:
+    path = out / "timing.json"
+    return json.loads(path.read_text()) if path.is_file() else {"envs": {}}
+
+
+def save_timing(out: Path, timing: dict) -> None:
+    """Per env, the wall time in all is the sum of its cells' and its probe's."""
+    if jax.process_index() != 0:  # one process of a multi-host run writes the files
+        return
+    for entry in timing["envs"].values():
+        entry["wall_s"] = sum(c.get("wall_s") or 0.0 for c in entry["cells"].values()) + entry.get("probe_s", 0.0)
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "timing.json").write_text(json.dumps(timing, indent=1))
+
+
+def run_cell(cell: Cell, folder: Path, agents: list[dict], progress: bool) -> dict:
+    """Train one cell, or resume it from its checkpoints, and write its run folder. -> train.execute's result."""
+    if not (folder / "run.json").is_file():
+        train.write_spec(folder, cell.config, agents, None)
+    result = train.execute(cell.config, agents, folder, progress, None)
+    summary = train.summarise(result)
+    train.print_summary(cell.config, result, summary)
+    train.write_outputs(folder, cell.config, result, summary)
+    return result
+
+
+def probe_env(env_dir: Path) -> None:
+    """Write out/<env>/psrl/probe.json, Table 1's per-agent numbers: probe.probe_run on the
+    psrl cell's K = 0 agents (PSRL-0 and E2E-(0+n))."""
+    folder = env_dir / "psrl"
+    agents = json.loads((folder / "run.json").read_text())["agents"]
+    rows = probe.probe_run(folder, [i for i, a in enumerate(agents) if a["k"] == 0], PROBE_EPISODES, PROBE_SEED)
+    if jax.process_index() == 0:
+        (folder / "probe.json").write_text(json.dumps({"episodes": PROBE_EPISODES, "seed": PROBE_SEED,
+                                                       "agents": rows}, indent=1))
+
+
+def run(env_names: list[str], seeds: int, out: str | Path, overrides: dict | None = None,
+        progress: bool = True) -> dict:
+    """Train every cell of every env (skipping finished ones), then probe each env's psrl cell
+    (once). -> the timing, also in out/timing.json. Every cell is planned and its folder
+    checked before anything compiles (ConfigError). A cell that fails (non-finite values, too
+    little memory) is recorded as failed and the others go on; runner.Interrupted stops the
+    run, and a rerun continues it."""
+    out = Path(out)
+    if seeds < 1:
+        raise ConfigError(f"--seeds must be >= 1; got {seeds}")
+    plans = {env: [(cell, train.agent_grid(cell.config, cell.grid, seeds)) for cell in plan(env, dict(overrides or {}))]
+             for env in env_names}
+    for env, cells in plans.items():
+        for cell, agents in cells:
+            check_folder(out / env / cell.name, cell.config, agents)
+    timing = load_timing(out)
+    total, n = sum(map(len, plans.values())), 0
+    for env, cells in plans.items():
+        entry = timing["envs"].setdefault(env, {"cells": {}})
+        for cell, agents in cells:
+            n, folder = n + 1, out / env / cell.name
+            head = f"[{n}/{total}] {env} / {cell.name}: {len(agents)} agent(s)"
+            if (folder / "summary.json").is_file():
+                print(f"{head}, finished earlier: skipped", flush=True)
+                continue
+            resumed = (folder / "run.json").is_file()
+            print(f"{head} ({cell.config.algo}, {cell.config.total_steps:,} env steps each)"
+                  f"{', resuming' if resumed else ''}; compiling...", flush=True)
+            previous = entry["cells"].get(cell.name, {})  # an interrupted call's time counts too
+            t0 = time.perf_counter() - (previous.get("wall_s", 0.0) if previous.get("status") == "interrupted" else 0.0)
+            record = {"status": "interrupted", "agents": len(agents)}  # unless it ends otherwise
+            try:
+                result = run_cell(cell, folder, agents, progress)
+                record.update({"status": "resumed" if resumed else "trained",
+                               **{k: result[k] for k in ("compile_s", "run_s", "checkpoint_s")}})
+            except runner.RunFailed as e:
+                record.update(status="failed", error=str(e))
+                print(f"\nerror: {env} / {cell.name}: {e}; going on with the next cell", file=sys.stderr)
+            finally:
+                entry["cells"][cell.name] = {**record, "wall_s": time.perf_counter() - t0}
+                save_timing(out, timing)
+        psrl = out / env / "psrl"
+        if (psrl / "summary.json").is_file() and not (psrl / "probe.json").is_file():
+            print(f"{env}: linear probe of PSRL-0 and E2E-(0+n)...", flush=True)
+            t0 = time.perf_counter()
+            probe_env(out / env)
+            entry["probe_s"] = time.perf_counter() - t0
+            save_timing(out, timing)
+    return timing
+
+
+# Reading results back --------------------------------------------------------------------
+
+
+def method_label(cell: str, agent: dict) -> str:
+    """The paper's name of a cell's agent: PSRL-K / E2E-(K+n) in the psrl cell (by beta),
+    "repr-first 50%" for the two-stage methods, else E2E, ADQN, APPO, true-state."""
+    if cell == "psrl":
+        k = int(float(agent["k"]))
+        return f"PSRL-{k}" if float(agent["beta"]) > 0 else f"E2E-({k}+n)"
+    if cell in ("repr-first", "policy-first"):
+        return f"{cell} {100 * float(agent['pretrain_frac']):g}%"
+    return {"true-state": "true-state", "e2e": "E2E", "adqn": "ADQN", "appo": "APPO"}[cell]
+
+
+def read_cell(folder: Path) -> dict[str, dict]:
+    """A finished cell's learning curves from its metrics.csv, by method label:
+    label -> {"seeds": [S], "env_steps": f64[E], "return": f64[S, E], "state_mse": f64[S, E]}."""
+    by_agent = defaultdict(list)
+    with open(folder / "metrics.csv", newline="") as f:
+        for row in csv.DictReader(f):
+            by_agent[int(row["agent"])].append(row)
+    curves = {}
+    for _, rows in sorted(by_agent.items()):
+        rows.sort(key=lambda r: int(r["eval"]))
+        c = curves.setdefault(method_label(folder.name, rows[0]), {"seeds": [], "return": [], "state_mse": []})
+        c["seeds"].append(int(rows[0]["seed"]))
+        c["env_steps"] = np.array([float(r["env_steps"]) for r in rows])
+        c["return"].append([float(r["return"]) for r in rows])
+        c["state_mse"].append([float(r["state_mse"]) for r in rows])
+    return {name: {**c, "return": np.array(c["return"]), "state_mse": np.array(c["state_mse"])}
+            for name, c in curves.items()}
+
+
+def read_env(env_dir: Path) -> dict:
+    """Everything written for one env: {"env", "algo", "total_steps", "device", "curves": label ->
+    read_cell's curve (finished cells only), "probe": probe.json's rows or None}."""
+    done = [env_dir / c for c in CELLS if (env_dir / c / "summary.json").is_file()]
+    data = {"env": env_dir.name, "curves": {}, "probe": None, "algo": None, "total_steps": None, "device": None}
+    for folder in done:
+        data["curves"].update(read_cell(folder))
+        config = yaml.safe_load((folder / "config.yaml").read_text())
+        data["algo"], data["total_steps"] = config["algo"], config["total_steps"]
+        data["device"] = json.loads((folder / "summary.json").read_text())["device"]
+    if (env_dir / "psrl" / "probe.json").is_file():
+        data["probe"] = json.loads((env_dir / "psrl" / "probe.json").read_text())["agents"]
+    return data
+
+
+# Figures 2-5 -------------------------------------------------------------------------------
+
+
+def asym_label(algo: str) -> str:
+    return "ADQN" if algo == "ddqn" else "APPO"
+
+
+def figure_columns(figure: str, algo: str) -> list[tuple[str, list[str]]]:
+    """The panels of one row (an env) of a figure: (title, method labels)."""
+    psrl, e2e = [f"PSRL-{k}" for k in KS], [f"E2E-({k}+n)" for k in KS]
+    if figure == "main":
+        return [("PSRL-0 and the baselines", ["true-state", "E2E", "E2E-(0+n)", asym_label(algo), "PSRL-0"]),
+                ("PSRL-K", psrl), ("E2E-(K+n) beside PSRL-K", [x for pair in zip(psrl, e2e) for x in pair])]
+    return [(f"{100 * f:g}% pretrained", ["PSRL-0", f"repr-first {100 * f:g}%", f"policy-first {100 * f:g}%"])
+            for f in FRACS]
+
+
+def style(label: str) -> dict:
+    """One colour per method in every panel; E2E-(K+n) dashed in the colour family of its K."""
+    if label.startswith(("PSRL-", "E2E-(")):
+        k = KS.index(int(label.split("-")[1].strip("(").split("+")[0]))
+        cmap = plt.cm.Blues if label.startswith("PSRL") else plt.cm.Reds
+        return {"color": cmap(0.95 - 0.17 * k), "linestyle": "-" if label.startswith("PSRL") else "--"}
+    colours = {"true-state": "black", "E2E": "tab:orange", "ADQN": "tab:purple", "APPO": "tab:purple"}
+    if label in colours:
+        return {"color": colours[label], "linestyle": "-"}
+    return {"color": "tab:green" if label.startswith("repr") else "tab:brown", "linestyle": "-"}
+
+
+def plot_figure(rows: list[dict], figure: str, path: Path, title: str) -> Path:
+    """A paper figure: one row per env (read_env's data), its columns from figure_columns;
+    return against env steps, mean over seeds and a band of +- one std."""
+    fig, axes = plt.subplots(len(rows), 3, figsize=(13, 3.2 * len(rows)), squeeze=False)
+    for data, row in zip(rows, axes):
+        for ax, (panel, labels) in zip(row, figure_columns(figure, data["algo"])):
+            drawn = [lab for lab in labels if lab in data["curves"]]
+            for lab in drawn:
+                c = data["curves"][lab]
+                mean, std = c["return"].mean(0), c["return"].std(0)
+                ax.plot(c["env_steps"], mean, label=lab, **style(lab))
+                ax.fill_between(c["env_steps"], mean - std, mean + std, alpha=0.15, color=style(lab)["color"])
+            if not drawn:
+                ax.text(0.5, 0.5, "not run", ha="center", va="center", transform=ax.transAxes)
+            ax.set_title(f"{TITLES[data['env']]}: {panel}", fontsize=9)
+            ax.set_xlabel("env steps per agent", fontsize=8)
+            ax.set_ylabel("return", fontsize=8)
+            ax.tick_params(labelsize=7)
+            ax.grid(alpha=0.3)
+            if drawn:
+                ax.legend(fontsize=6, ncol=2 if len(drawn) > 5 else 1)
+    fig.suptitle(title)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def write_figures(data: dict[str, dict], out: Path) -> list[Path]:
+    """Figures 2-5 for the envs that ran, DDQN envs in 2 and 4, PPO envs in 3 and 5 (a figure
+    none of whose envs ran is not written)."""
+    (out / "figures").mkdir(parents=True, exist_ok=True)
+    written = []
+    for number, figure, algo, name in FIGURES:
+        rows = [d for d in data.values() if d["algo"] == algo]
+        if not rows:
+            continue
+        seeds = max(len(c["seeds"]) for d in rows for c in d["curves"].values())
+        what = "PSRL-K and the baselines" if figure == "main" else "PSRL-0, representation-first and policy-first"
+        title = f"Figure {number}: {algo.upper()} envs, {what}; mean +- std over {seeds} seeds"
+        written.append(plot_figure(rows, figure, out / "figures" / name, title))
+    return written
+
+
+# Table 1 -----------------------------------------------------------------------------------
+
+TABLE1_COLUMNS = [("psrl0", "PSRL-0", "raw_mse", True), ("e2e_raw", "E2E-(0+n)", "raw_mse", False),
+                  ("e2e_probe", "E2E-(0+n)", "probe_mse", False), ("psrl0_probe", "PSRL-0", "probe_mse", True)]
+
+
+def table1_values(data: dict) -> dict[str, np.ndarray]:
+    """Per-seed test MSEs of one env from its probe rows: column name -> f64[S]."""
+    rows = data["probe"] or []
+    return {name: np.array([r[key] for r in rows if (r["beta"] > 0) == supervised and r["k"] == 0])
+            for name, _, key, supervised in TABLE1_COLUMNS}
+
+
+def table1(data: dict[str, dict]) -> list[dict]:
+    """Rows of Table 1, in the paper's order, for the envs whose psrl cell was probed."""
+    rows = []
+    for env in PAPER_TABLE1:
+        if env not in data or not data[env]["probe"]:
+            continue
+        values = table1_values(data[env])
+        (p_mean, p_std), (e_mean, e_std) = PAPER_TABLE1[env]
+        row = {"env": env, "n": envs.make(env, pixels=False).state_size, "seeds": len(values["psrl0"])}
+        for name, v in values.items():
+            row.update({f"{name}_mean": float(v.mean()), f"{name}_std": float(v.std())})
+        rows.append({**row, "paper_psrl0_mean": p_mean, "paper_psrl0_std": p_std,
+                     "paper_e2e_mean": e_mean, "paper_e2e_std": e_std})
+    return rows
+
+
+def pm(mean: float, std: float, digits: int = 3) -> str:
+    return f"{mean:.{digits}g} +- {std:.{digits}g}"
+
+
+def table1_markdown(rows: list[dict]) -> str:
+    head = ("| Environment | n | seeds | PSRL-0 | E2E-(0+n), raw as the paper | E2E-(0+n), linear probe "
+            "| PSRL-0, linear probe | paper PSRL-0 | paper E2E |\n|" + " --- |" * 9 + "\n")
+    body = "".join(
+        f"| {TITLES[r['env']]} | {r['n']} | {r['seeds']} | "
+        + " | ".join(pm(r[f"{c}_mean"], r[f"{c}_std"]) for c, *_ in TABLE1_COLUMNS)
+        + f" | {pm(r['paper_psrl0_mean'], r['paper_psrl0_std'])} | {pm(r['paper_e2e_mean'], r['paper_e2e_std'])} |\n"
+        for r in rows)
+    return head + body
+
+
+def write_table1(rows: list[dict], out: Path) -> None:
+    fields = ["env", "n", "seeds"] + [f"{c}_{s}" for c, *_ in TABLE1_COLUMNS for s in ("mean", "std")] + \
+        ["paper_psrl0_mean", "paper_psrl0_std", "paper_e2e_mean", "paper_e2e_std"]
+    with open(out / "table1.csv", "w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=fields)
+        w.writeheader()
+        w.writerows(rows)
+    (out / "table1.md").write_text(
+        "# Table 1: test MSE of g(o) against s (raw units)\n\n" + table1_markdown(rows)
+        + f"\nMean +- std over seeds. Each agent rolls out {PROBE_EPISODES} held-out episodes with its own policy "
+        "(greedy for DDQN, the mean action for PPO); every number is the MSE over all their steps and state "
+        "dimensions. PSRL-0 is the psrl cell's K = 0 agent; E2E-(0+n) its beta = 0 agent, whose n-dim g is "
+        "trained by RL alone: 'raw' reads it as the state as the paper does, the linear probe (least squares "
+        f"with a bias from g to s) is fitted on another {PROBE_EPISODES} episodes of the same agent. The paper's "
+        "E2E column is its 'E2E' embedding of dimension n.\n")
+
+
+# The report --------------------------------------------------------------------------------
+
+
+class Claim(NamedTuple):
+    text: str  # the paper's words
+    checks: list  # (relation, a, b): relation of method labels (or a number) that the claim needs
+    any_of: bool = False  # one check suffices (else all must hold)
+
+
+def compare(x: np.ndarray, y: np.ndarray) -> int:
+    """+1 if mean(x) exceeds mean(y) by more than two standard errors (Welch, over seeds), -1 if
+    it falls short by more, 0 (comparable) otherwise."""
+    se = np.sqrt(sum(np.var(v, ddof=1) / len(v) if len(v) > 1 else 0.0 for v in (x, y)))
+    diff = np.mean(x) - np.mean(y)
+    return int(diff > 2 * se) - int(diff < -2 * se)
+
+
+def paper_claims(env: str, algo: str) -> dict[str, list[Claim]]:
+    """The paper's claims about `env` (its Results section and Table 1), by report section."""
+    asym = asym_label(algo)
+    e2es = [("better", "PSRL-0", "E2E"), ("better", "PSRL-0", "E2E-(0+n)")]
+    no_gain_k = [("not_better", f"PSRL-{k}", "PSRL-0") for k in KS[1:]]
+    pre = {m: [f"{m} {100 * f:g}%" for f in FRACS] for m in ("repr-first", "policy-first")}
+    beats_policy_first = Claim("the policy first baseline is nearly always poor",
+                               [("better", "PSRL-0", p) for p in pre["policy-first"]])
+    beats_repr_first = [("better", "PSRL-0", p) for p in pre["repr-first"]]
+    main = {
+        "acrobot": [
+            Claim("PSRL is essentially as effective as learning in its fully observable counterpart",
+                  [("not_better", "true-state", "PSRL-0")]),
+            Claim("both variants of end-to-end learning [learn] considerably slower", e2es),
+            Claim(f"{asym} significantly outperforms E2E approaches",
+                  [("better", asym, "E2E"), ("better", asym, "E2E-(0+n)")]),
+            Claim("but remains clearly below PSRL", [("better", "PSRL-0", asym)]),
+            Claim("there appears to be little advantage to PSRL-K for K>0", no_gain_k),
+            Claim("PSRL-0 solves Acrobot-v1 (Gym's threshold, mean final return >= -100)",
+                  [("solves", "PSRL-0", SOLVED["acrobot"])])],
+        "cartpole": [
+            Claim("PSRL again exhibits a clear advantage over end-to-end approaches as well as asymmetric DQN",
+                  [*e2es, ("better", "PSRL-0", asym)]),
+            Claim("in this domain there is a clear advantage in the knowledge of true state",
+                  [("better", "true-state", "PSRL-0")]),
+            Claim("there appears to be little advantage to PSRL-K for K>0", no_gain_k),
+            Claim("PSRL-0 solves CartPole-v1 (Gym's threshold, mean final return >= 475)",
+                  [("solves", "PSRL-0", SOLVED["cartpole"])])],
+        "mountaincar": [
+            Claim("end-to-end performs extremely well, essentially no different from using the true state",
+                  [("comparable", "E2E", "true-state")]),
+            Claim("PSRL-0 is tangibly worse", [("better", "E2E", "PSRL-0")]),
+            Claim("but in this case PSRL-2 performs better", [("better", "PSRL-2", "PSRL-0")])],
+        "pendulum": [
+            Claim("both asymmetric actor-critic and PSRL outperform end-to-end approaches by a large margin",
+                  [("better", asym, "E2E"), ("better", asym, "E2E-(0+n)"), *e2es]),
+            Claim("although [they] learn tangibly slower than true-state PPO",
+                  [("better", "true-state", "PSRL-0"), ("better", "true-state", asym)]),
+            Claim("PSRL-0 learns somewhat faster than asymmetric actor-critic", [("better", "PSRL-0", asym)]),
+            Claim("PSRL-0 performance is comparable to PSRL-K for several values of K", no_gain_k)],
+        "cartpole-continuous": [
+            Claim("asymmetric actor critic no longer outperforms one of the end-to-end baselines",
+                  [("not_better", asym, "E2E"), ("not_better", asym, "E2E-(0+n)")], any_of=True),
+            Claim("PSRL, however, maintains an advantage over both", e2es),
+            Claim("PSRL-0 performance is comparable to PSRL-K for several values of K", no_gain_k)],
+        "reacher": [
+            Claim("PSRL and APPO are both comparable", [("comparable", "PSRL-0", asym)]),
+            Claim("and actually learn somewhat faster than the approach which knows the true state",
+                  [("better", "PSRL-0", "true-state"), ("better", asym, "true-state")]),
+            Claim("whereas end-to-end approaches are considerably worse", e2es)],
+    }[env]
+    if DEFAULT_ALGO[env] == "ddqn":  # the paper's setting of the env, whatever algo ran
+        ablations = [Claim("the joint representation and policy training in PSRL appears uniformly more "
+                           "advantageous than [representation first] in the DQN setting", beats_repr_first),
+                     Claim("... and than [policy first]", [("better", "PSRL-0", p) for p in pre["policy-first"]])]
+    else:
+        ablations = [{
+            "pendulum": Claim("neither the representation first nor the policy first baselines are as effective "
+                              "as PSRL in the majority of cases (Pendulum is not among the exceptions)",
+                              beats_repr_first),
+            "cartpole-continuous": Claim("representation first is effective in Continuous Cart Pole ..., actually "
+                                         "outperforming [PSRL] under one configuration",
+                                         [("better", p, "PSRL-0") for p in pre["repr-first"]], any_of=True),
+            "reacher": Claim("representation first is ... indistinguishable from PSRL in [Reacher]",
+                             [("comparable", p, "PSRL-0") for p in pre["repr-first"]]),
+        }[env], beats_policy_first]
+    paper_mse = PAPER_TABLE1[env][0][0]
+    interpretability = [
+        Claim("while PSRL yields highly accurate state predictions, latent embedding in E2E is entirely "
+              "uninterpretable, with distance to true state often many orders of magnitude higher",
+              [("lower_mse", "psrl0", "e2e_raw")]),
+        Claim(f"Table 1: PSRL-0 test MSE {paper_mse:g} (ours within a factor of 10)",
+              [("same_order", "psrl0", paper_mse)]),
+        Claim("(not the paper's: the fair comparison of DESIGN.md) PSRL-0's g is closer to s than a linear "
+              "probe of the E2E-(0+n) embedding", [("lower_mse", "psrl0", "e2e_probe")])]
+    return {"results": main, "ablations": ablations, "interpretability": interpretability}
+
+
+def check(relation: str, a: str, b, data: dict) -> tuple[bool | None, str]:
+    """One relation on an env's numbers: AUC (mean evaluation return) for better / comparable /
+    not_better, the final return for solves, Table 1's per-seed MSEs for lower_mse and
+    same_order. -> (holds, or None if a method did not run; the numbers)."""
+    if relation in ("lower_mse", "same_order"):
+        mse = table1_values(data)
+        names = {name: f"{label}{' (probe)' if key == 'probe_mse' else ''}" for name, label, key, _ in TABLE1_COLUMNS}
+        if not len(mse[a]):
+            return None, "no Table 1"
+        if relation == "same_order":
+            ratio = float(np.mean(mse[a])) / b
+            return 0.1 <= ratio <= 10, f"{names[a]} MSE {pm(mse[a].mean(), mse[a].std())}, {ratio:.3g} x the paper's"
+        c = compare(mse[a], mse[b])
+        return c < 0, (f"{names[a]} MSE {pm(mse[a].mean(), mse[a].std())} vs "
+                       f"{names[b]} {pm(mse[b].mean(), mse[b].std())}")
+    curves = data["curves"]
+    missing = [m for m in ([a] if relation == "solves" else [a, b]) if m not in curves]
+    if missing:
+        return None, f"no run of {', '.join(missing)}"
+    if relation == "solves":
+        final = curves[a]["return"][:, -1]
+        return bool(final.mean() >= b), f"{a} final return {pm(final.mean(), final.std(), 4)}"
+    x, y = (curves[m]["return"].mean(1) for m in (a, b))  # AUC per seed
+    c = compare(x, y)
+    holds = {"better": c > 0, "comparable": c == 0, "not_better": c <= 0}[relation]
+    return holds, f"AUC {a} {pm(x.mean(), x.std(), 4)} vs {b} {pm(y.mean(), y.std(), 4)}"
+
+
+def verdict(claim: Claim, data: dict) -> tuple[str, str]:
+    """-> ("agrees" | "does not agree" | "not run", the numbers behind it)."""
+    results = [check(*c, data) for c in claim.checks]
+    missing = list(dict.fromkeys(text for holds, text in results if holds is None))
+    if missing:
+        return "not run", "; ".join(missing)
+    numbers = "; ".join(text for _, text in results)
+    holds = (any if claim.any_of else all)(h for h, _ in results)
+    return ("agrees" if holds else "does not agree"), numbers
+
+
+def method_table(data: dict) -> str:
+    """Markdown: every method of an env with its final return, AUC and final test MSE of g."""
+    lines = ["| method | seeds | final return | AUC | final test MSE of g (raw) |", "| --- | --- | --- | --- | --- |"]
+    for name, c in data["curves"].items():
+        final, auc, mse = c["return"][:, -1], c["return"].mean(1), c["state_mse"][:, -1]
+        mse_text = pm(mse.mean(), mse.std()) if np.isfinite(mse).all() else "-"
+        lines.append(f"| {name} | {len(c['seeds'])} | {pm(final.mean(), final.std(), 4)} | "
+                     f"{pm(auc.mean(), auc.std(), 4)} | {mse_text} |")
+    return "\n".join(lines) + "\n"
+
+
+def report(data: dict[str, dict], table: list[dict], timing: dict) -> str:
+    """report.md: per env (in the paper's order, every env of the paper, run or not) our numbers
+    and each of the paper's claims with its verdict; Table 1; timing."""
+    devices = sorted({d["device"] for d in data.values() if d["device"]})
+    text = [
+        "# psrl-jax against the paper, env by env\n",
+        f"Written by `python -m psrl_jax.reproduce` from the runs under this folder (device: "
+        f"{', '.join(devices) or 'none'}). Every verdict is computed from the numbers beside it:\n",
+        "- *A outperforms / learns faster than B*: A's AUC (an agent's mean evaluation return over training, "
+        "averaged over seeds) exceeds B's by more than two standard errors (Welch, over seeds); *comparable*: "
+        "neither exceeds the other so; *no advantage*: A does not exceed B so.",
+        "- *solves*: the mean final evaluation return reaches Gym's threshold.",
+        "- Table 1 claims use the per-seed test MSEs of table1.md, compared the same way.",
+        "- PSRL-K's comparisons use PSRL-0 unless the claim names K; E2E-(0+n) is PSRL-0's architecture "
+        "trained by RL alone (beta = 0).\n",
+        "With few seeds or short budgets the verdicts say little (the paper gives neither its seeds nor its "
+        "budgets).\n"]
+    for env in ENVS:
+        d = data.get(env)
+        algo = d["algo"] if d else DEFAULT_ALGO[env]
+        figures = ("2 and 4" if algo == "ddqn" else "3 and 5")
+        text.append(f"## {TITLES[env]} ({algo.upper()}; Figures {figures})\n")
+        if d and d["curves"]:
+            seeds = max(len(c["seeds"]) for c in d["curves"].values())
+            text.append(f"{d['total_steps']:,} env steps per agent, {seeds} seeds.\n\n" + method_table(d))
+        else:
+            text.append("Not run.\n")
+            d = {"env": env, "curves": {}, "probe": None}
+        for section, claims in paper_claims(env, algo).items():
+            text.append(f"**{section.capitalize()}**\n\n| paper's claim | our numbers | verdict |\n| --- | --- | --- |")
+            for claim in claims:
+                result, numbers = verdict(claim, d)
+                text.append(f"| {claim.text} | {numbers} | {result} |")
+            text.append("")
+    text.append("## Table 1\n\n" + (table1_markdown(table) if table else "Not run.\n"))
+    text.append("## Timing\n\nWall time of each cell (the invocations that trained it), compile and training "
+                "time from its summary.\n\n| env | cell | status | agents | compile s | run s | wall s |\n"
+                "| --- | --- | --- | --- | --- | --- | --- |")
+    for env, entry in timing["envs"].items():
+        for cell, t in entry["cells"].items():
+            text.append(f"| {env} | {cell} | {t['status']} | {t['agents']} | {t.get('compile_s', float('nan')):.1f} | "
+                        f"{t.get('run_s', float('nan')):.1f} | {t['wall_s']:.1f} |")
+        text.append(f"| {env} | probe | | | | | {entry.get('probe_s', 0.0):.1f} |")
+        text.append(f"| **{env}** | **all** | | | | | **{entry['wall_s']:.1f}** |")
+    text.append(f"| **all envs** | | | | | | **{sum(e['wall_s'] for e in timing['envs'].values()):.1f}** |")
+    return "\n".join(text) + "\n"
+
+
+def write_results(out: str | Path) -> list[Path]:
+    """Figures, Table 1 and the report from every env folder under `out`. -> the files written."""
+    out = Path(out)
+    data = {env: read_env(out / env) for env in ENVS if (out / env).is_dir()}
+    data = {env: d for env, d in data.items() if d["curves"]}
+    written = write_figures(data, out)
+    table = table1(data)
+    write_table1(table, out)
+    (out / "report.md").write_text(report(data, table, load_timing(out)))
+    return [*written, out / "table1.csv", out / "table1.md", out / "report.md"]
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="python -m psrl_jax.reproduce", description=__doc__.split("\n")[0])
+    p.add_argument("--envs", default=",".join(ENVS), help=f"comma list of envs (default all: {','.join(ENVS)})")
+    p.add_argument("--seeds", type=int, default=8, help="seeds per method and grid point, vmapped")
+    p.add_argument("--out", default="results", help="output folder (default results/)")
+    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                   help="override a config key for every env and method (repeatable)")
+    p.add_argument("--total-steps", type=int, default=None, help="env steps per agent (default: each env's config)")
+    p.add_argument("--no-progress", action="store_true", help="no progress bars")
+    return p
+
+
+def main(argv=None) -> int:
+    a = build_parser().parse_args(argv)
+    names = [e.strip() for e in a.envs.split(",") if e.strip()]
+    try:
+        unknown = [e for e in names if e not in envs.REGISTRY] or ([] if names else [a.envs])
+        if unknown:
+            raise ConfigError(f"unknown env {unknown[0]!r}; valid envs: {', '.join(envs.REGISTRY)}")
+        overrides = parse_overrides(a.set)
+        if a.total_steps is not None:
+            overrides["total_steps"] = a.total_steps
+        t0 = time.perf_counter()
+        run(names, a.seeds, a.out, overrides, not a.no_progress)
+    except ConfigError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    except runner.Interrupted as e:
+        print(f"\n{e}. Rerun the same command to continue.", file=sys.stderr)
+        return 130
+    if jax.process_index() != 0:  # one process of a multi-host run writes the files
+        return 0
+    written = write_results(a.out)
+    print(f"{len(names)} env(s) in {time.perf_counter() - t0:.0f} s; wrote {a.out}/: timing.json, "
+          + ", ".join(str(p.relative_to(a.out)) for p in written))
+    failed = [(env, cell) for env, e in load_timing(Path(a.out))["envs"].items()
+              for cell, t in e["cells"].items() if t["status"] == "failed"]
+    if failed:
+        print("error: failed cells: " + ", ".join(f"{e}/{c}" for e, c in failed), file=sys.stderr)
+        return 3
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

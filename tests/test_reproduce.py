@@ -1,0 +1,185 @@
+"""The reproduction harness on one tiny env: its outputs, reruns that skip or resume, the probe.
+
+One CLI run of cartpole with 2 seeds (six cells, six compiled programs and the probe's, about
+a minute on a 2-core CPU) is shared by the tests; the resume test compiles one program more.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import csv
+import io
+import json
+import re
+
+import jax
+import numpy as np
+import pytest
+
+from psrl_jax import checkpoint, probe, reproduce, runner, train
+from psrl_jax.config import DEFAULT_ALGO, make_config
+
+TINY_DDQN = {"image_size": 16, "frame_stack": 2, "conv": [[8, 4, 2]], "hidden": 16, "num_envs": 2, "num_evals": 2,
+             "eval_envs": 2, "total_steps": 160, "buffer_size": 64, "batch_size": 8, "learning_starts": 16,
+             "target_every": 8, "eps_decay_steps": 64}
+SETS = [f"--set={k}={json.dumps(v)}" for k, v in TINY_DDQN.items()]
+CELLS = ["true-state", "e2e", "psrl", "adqn", "repr-first", "policy-first"]
+
+
+def _main(args) -> tuple[int, str]:
+    printed = io.StringIO()
+    with contextlib.redirect_stdout(printed):
+        code = reproduce.main(args)
+    return code, printed.getvalue()
+
+
+@pytest.fixture(scope="module")
+def grid(tmp_path_factory):
+    """-> (out folder, CLI arguments) of the shared run."""
+    out = tmp_path_factory.mktemp("reproduce") / "results"
+    args = ["--envs", "cartpole", "--seeds", "2", "--out", str(out), "--no-progress", *SETS]
+    code, printed = _main(args)
+    assert code == 0, printed
+    return out, args
+
+
+def _mtimes(out):
+    return {p: p.stat().st_mtime_ns for p in (out / "cartpole").rglob("*") if p.is_file()}
+
+
+def test_every_output_is_written(grid):
+    out, _ = grid
+    for cell in CELLS:
+        assert (out / "cartpole" / cell / "summary.json").is_file(), cell
+    rows = list(csv.DictReader(open(out / "cartpole" / "psrl" / "metrics.csv")))
+    assert {(r["k"], r["beta"]) for r in rows} == {(k, b) for k in "0124" for b in ("0.0", "1.0")}
+    assert {r["pretrain_frac"] for r in csv.DictReader(open(out / "cartpole" / "repr-first" / "metrics.csv"))} == \
+        {"0.5", "0.25", "0.1"}
+    for name in ("fig2_ddqn.png", "fig4_ablations_ddqn.png"):
+        assert (out / "figures" / name).stat().st_size > 20_000, name
+    assert not (out / "figures" / "fig3_ppo.png").exists()  # no PPO env ran
+    timing = json.loads((out / "timing.json").read_text())["envs"]["cartpole"]
+    assert list(timing["cells"]) == CELLS and all(c["status"] == "trained" for c in timing["cells"].values())
+    assert timing["wall_s"] == pytest.approx(sum(c["wall_s"] for c in timing["cells"].values()) + timing["probe_s"])
+    # Table 1 holds the mean and std over seeds of the probe's per-agent numbers
+    (row,) = list(csv.DictReader(open(out / "table1.csv")))
+    agents = json.loads((out / "cartpole" / "psrl" / "probe.json").read_text())["agents"]
+    assert len(agents) == 4 and all(a["k"] == 0 and a["test_steps"] >= 16 for a in agents)  # 2 seeds x beta 0, 1
+    e2e = [a["probe_mse"] for a in agents if a["beta"] == 0]
+    psrl0 = [a["raw_mse"] for a in agents if a["beta"] > 0]
+    assert float(row["e2e_probe_mean"]) == pytest.approx(np.mean(e2e))
+    assert float(row["psrl0_std"]) == pytest.approx(np.std(psrl0))
+    assert row["env"] == "cartpole" and row["n"] == "4" and float(row["paper_psrl0_mean"]) == 0.2
+    assert "| CartPole | 4 | 2 |" in (out / "table1.md").read_text()
+    report = (out / "report.md").read_text()
+    assert [h for h in re.findall(r"^## (.+?)(?: \(|$)", report, re.M)] == \
+        [reproduce.TITLES[e] for e in reproduce.ENVS] + ["Table 1", "Timing"]
+    verdicts = re.findall(r"\| (agrees|does not agree|not run) \|$", report, re.M)
+    claims = [c for env in reproduce.ENVS for part in reproduce.paper_claims(env, DEFAULT_ALGO[env]).values()
+              for c in part]
+    assert len(verdicts) == len(claims)  # every claim of every env has its verdict
+    acrobot = report.split("## Acrobot")[1].split("## CartPole")[0]
+    assert "Not run." in acrobot and set(re.findall(r"\| (agrees|does not agree|not run) \|", acrobot)) == {"not run"}
+    solved = re.search(r"PSRL-0 solves CartPole-v1 .*\| PSRL-0 final return ([\d.]+) \+- [\d.]+ \| (.+) \|", report)
+    assert float(solved[1]) < 475 and solved[2] == "does not agree"  # 160 env steps: far from solved
+
+
+def test_a_rerun_skips_finished_cells(grid, monkeypatch):
+    out, args = grid
+    before = _mtimes(out)
+
+    def refuse(*_, **__):
+        raise AssertionError("a finished cell was trained or probed again")
+
+    monkeypatch.setattr(train, "execute", refuse)
+    monkeypatch.setattr(probe, "probe_run", refuse)
+    (out / "report.md").unlink()
+    code, printed = _main(args)
+    assert code == 0 and printed.count("finished earlier: skipped") == 6
+    assert _mtimes(out) == before
+    assert (out / "report.md").is_file()  # the outputs are written again from the cells' files
+
+
+def test_an_unfinished_cell_is_resumed(grid):
+    out, args = grid
+    folder = out / "cartpole" / "true-state"
+    metrics = (folder / "metrics.csv").read_text()
+    (folder / "summary.json").unlink()  # as an interruption after the last checkpoint leaves it
+    others = {p: t for p, t in _mtimes(out).items() if folder not in p.parents}
+    code, printed = _main(args)
+    assert code == 0 and printed.count("finished earlier: skipped") == 5 and "resuming" in printed
+    assert (folder / "metrics.csv").read_text() == metrics and (folder / "summary.json").is_file()
+    timing = json.loads((out / "timing.json").read_text())["envs"]["cartpole"]["cells"]
+    assert timing["true-state"]["status"] == "resumed"
+    assert {p: t for p, t in _mtimes(out).items() if p in others} == others
+
+
+def test_the_probe_rollout_sees_the_final_evaluation(grid):
+    """With the evaluation's key, the probe's episodes are the trainer's last evaluation: the
+    parameters come back from the right checkpoint slot and g is read as the trainer reads it."""
+    out, _ = grid
+    folder = out / "cartpole" / "psrl"
+    config = make_config(config_file=folder / "config.yaml")
+    agents = [1, 6, 11]  # one of every few, so a wrong slot would show
+    ts = checkpoint.restore(folder / "checkpoint" / "group-000" / f"evals-{config.num_evals:04d}")
+    keys = jax.random.wrap_key_data(ts["eval_key"][np.array(agents)])
+    keys = jax.vmap(lambda key: jax.random.fold_in(key, config.num_evals - 1))(keys)
+    spec = json.loads((folder / "run.json").read_text())["agents"]
+    hparams = jax.tree.map(lambda *x: np.stack(x), *[runner.agent_hparams(config, spec[i]) for i in agents])
+    collect = jax.jit(jax.vmap(probe.make_collect(config, config.eval_envs)))
+    data = collect(probe.restore_params(folder, agents), hparams, keys)
+    final = {int(r["agent"]): float(r["state_mse"]) for r in csv.DictReader(open(folder / "metrics.csv"))
+             if r["eval"] == str(config.num_evals - 1)}
+    for j, i in enumerate(agents):
+        assert probe.raw_mse(*probe.pairs(data, j)) == pytest.approx(final[i], rel=1e-4)
+
+
+def test_the_linear_probe_against_a_hand_fit():
+    rng = np.random.default_rng(0)
+    g = rng.normal(size=(300, 3)) * [1.0, 30.0, 1e-3]  # scales an embedding may have
+    a, b = rng.normal(size=(3, 4)), rng.normal(size=4)
+    affine = g @ a + b
+    assert probe.linear_probe(g[:200], affine[:200], g[200:], affine[200:]) < 1e-18
+    s = np.sin(3 * g[:, :1] / g[:, :1].std()) + affine + 0.1 * rng.normal(size=(300, 4))
+    x = np.column_stack([np.ones(200), g[:200]])  # by hand: the bias first
+    w, residuals, *_ = np.linalg.lstsq(x, s[:200], rcond=None)
+    held_out = np.mean((np.column_stack([np.ones(100), g[200:]]) @ w - s[200:]) ** 2)
+    assert probe.linear_probe(g[:200], s[:200], g[200:], s[200:]) == pytest.approx(held_out, rel=1e-9)
+    assert probe.linear_probe(g[:200], s[:200], g[:200], s[:200]) == pytest.approx(residuals.sum() / s[:200].size)
+    assert held_out > 0.01  # the sine is not affine: a real residual
+
+
+def test_verdicts_follow_the_numbers():
+    def curves(**returns):
+        return {"curves": {m: {"return": np.array(r, float)} for m, r in returns.items()}, "probe": None}
+
+    claim = reproduce.Claim("x", [("better", "PSRL-0", "E2E")])
+    assert reproduce.verdict(claim, curves(**{"PSRL-0": [[5, 9], [6, 10]], "E2E": [[1, 2], [2, 3]]}))[0] == "agrees"
+    assert reproduce.verdict(claim, curves(**{"PSRL-0": [[5, 9], [1, 2]], "E2E": [[1, 2], [5, 9]]}))[0] == \
+        "does not agree"  # within two standard errors
+    assert reproduce.verdict(claim, curves(**{"PSRL-0": [[5, 9]]})) == ("not run", "no run of E2E")
+    either = reproduce.Claim("x", [("better", "E2E", "PSRL-0"), ("comparable", "E2E", "PSRL-0")], any_of=True)
+    assert reproduce.verdict(either, curves(**{"PSRL-0": [[5, 9], [1, 2]], "E2E": [[1, 2], [5, 9]]}))[0] == "agrees"
+
+
+def test_a_changed_experiment_is_refused(grid, capsys):
+    out, args = grid
+    assert reproduce.main([*args, "--total-steps", "192"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert re.fullmatch(r"error: .*true-state holds a run of another experiment \(total_steps 160 there, 192 now\)"
+                        r"; delete it or choose another --out", err)
+
+
+@pytest.mark.parametrize("args,message", [
+    (["--envs", "cartpole,pong"], "unknown env 'pong'; valid envs: cartpole, cartpole-continuous"),
+    (["--envs", ""], "unknown env ''"),
+    (["--seeds", "0"], "--seeds must be >= 1; got 0"),
+    (["--set", "method=e2e"], "--set method=... does not apply: reproduce runs every method"),
+    (["--set", "lrate=0.1"], "unknown config key 'lrate'"),
+])
+def test_bad_input_exits_with_a_one_line_error(args, message, capsys, tmp_path):
+    assert reproduce.main(["--envs", "cartpole", "--out", str(tmp_path), *args]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("error: ") and len(err.splitlines()) == 1
+    assert re.search(re.escape(message), err), err
+    assert not any(tmp_path.iterdir())  # refused before anything was written

@@ -8,44 +8,61 @@ import jax
 import jax.numpy as jnp
 
 
+def make_rollout(env, episodes: int):
+    """Build rollout(policy, key, acc, record) -> acc: `episodes` fresh episodes, each run until
+    it ends (at most the env's episode length); the loop stops when every episode has ended.
+
+    policy(obs [B, ...], s f32[B, n]) -> (env action [B, ...], prediction f32[B, n]);
+    record(acc, t, alive f32[B], s f32[B, n], prediction, reward f32[B]) -> acc is called at
+    every step t with the state and prediction before the step and its reward; `alive` is 1
+    for the episodes still running at t (before the step ends any).
+    """
+    max_steps = int(env.default_params.max_steps_in_episode)
+
+    def rollout(policy: Callable, key, acc, record: Callable):
+        key, k_reset = jax.random.split(key)
+        obs, state = jax.vmap(env.reset)(jax.random.split(k_reset, episodes))
+
+        def step(carry):
+            t, key, obs, state, alive, acc = carry
+            key, k_env = jax.random.split(key)
+            s = jax.vmap(env.true_state)(state)
+            action, pred = policy(obs, s)
+            obs, state, reward, terminated, truncated, _ = jax.vmap(env.step)(
+                jax.random.split(k_env, episodes), state, action)
+            acc = record(acc, t, alive, s, pred, reward)
+            alive = alive * (1.0 - jnp.logical_or(terminated, truncated))
+            return t + 1, key, obs, state, alive, acc
+
+        def running(carry):  # stop once every episode has ended
+            return jnp.logical_and(carry[0] < max_steps, jnp.any(carry[4] > 0))
+
+        return jax.lax.while_loop(running, step, (0, key, obs, state, jnp.ones(episodes), acc))[-1]
+
+    return rollout
+
+
 def make_evaluate(env, episodes: int, state_scale, has_state_head: bool):
     """Build evaluate(policy, key) -> metrics for `episodes` fresh episodes.
 
     policy(obs[B, ...], s f32[B, n]) -> (env action [B, ...], state prediction f32[B, n] in
     units of s / state_scale); it may read s only where the method acts on the true state
-    (true-state, policy-first while it pretrains). Each episode runs until it ends (at most the env's episode
-    length); the loop stops when every episode has ended, and steps after an episode's
-    end are masked out.
+    (true-state, policy-first while it pretrains). The episodes run as make_rollout runs
+    them; steps after an episode's end are masked out.
     Metrics: "return" f32[] (mean over episodes), and, for methods with a state head,
     "state_mse" f32[] and "state_mse_dims" f32[n], the mean squared error of g(o) against s
     in raw units over every step of the episodes (NaN for methods without g).
     """
-    max_steps = int(env.default_params.max_steps_in_episode)
     scale = jnp.asarray(state_scale, jnp.float32)
+    rollout = make_rollout(env, episodes)
+
+    def record(acc, t, alive, s, pred, reward):
+        ret, sq_err, steps = acc
+        return ret + alive * reward, sq_err + alive[:, None] * jnp.square(pred * scale - s), steps + alive
 
     def evaluate(policy: Callable, key):
-        key, k_reset = jax.random.split(key)
-        obs, state = jax.vmap(env.reset)(jax.random.split(k_reset, episodes))
-
-        def step(carry):
-            t, key, obs, state, alive, ret, sq_err, steps = carry
-            key, k_env = jax.random.split(key)
-            s = jax.vmap(env.true_state)(state)
-            action, pred = policy(obs, s)
-            sq_err = sq_err + alive[:, None] * jnp.square(pred * scale - s)
-            obs, state, reward, terminated, truncated, _ = jax.vmap(env.step)(
-                jax.random.split(k_env, episodes), state, action)
-            ret = ret + alive * reward
-            steps = steps + alive
-            alive = alive * (1.0 - jnp.logical_or(terminated, truncated))
-            return t + 1, key, obs, state, alive, ret, sq_err, steps
-
-        def running(carry):  # stop once every episode has ended
-            return jnp.logical_and(carry[0] < max_steps, jnp.any(carry[4] > 0))
-
         zeros = jnp.zeros(episodes)
-        init = (0, key, obs, state, jnp.ones(episodes), zeros, jnp.zeros((episodes, env.state_size)), zeros)
-        _, _, _, _, _, ret, sq_err, steps = jax.lax.while_loop(running, step, init)
+        ret, sq_err, steps = rollout(policy, key, (zeros, jnp.zeros((episodes, env.state_size)), zeros), record)
         dims = jnp.sum(sq_err, axis=0) / jnp.sum(steps)
         if not has_state_head:
             dims = jnp.full_like(dims, jnp.nan)

@@ -5,11 +5,11 @@ linear probe of g (least squares from g to s, with a bias), for the paper's Tabl
     rows[0]["raw_mse"], rows[0]["probe_mse"]      # g(o) against s; the probe, both on held-out episodes
 
     collect = jax.vmap(probe.make_collect(config, episodes))   # jittable: (params, hparams, key) -> g, s, mask
-    g, s = probe.pairs(collect(params, k, keys), 0)            # agent 0's steps: f64[N, n] each, raw units
+    g, s = probe.pairs(collect(params, hparams, keys), 0)            # agent 0's steps: f64[N, n] each, raw units
     probe.linear_probe(g_fit, s_fit, g, s)                     # fit on some episodes, score on others
 
 The rollout (`make_collect`) is a pure, jittable function of one agent's parameters, vmapped
-over agents; it steps episodes exactly as `evaluate.make_evaluate` does, with the greedy
+over agents; it steps episodes with `evaluate.make_rollout`, as the evaluation does, with the greedy
 (DDQN) or mean (PPO) action, so with the evaluation's key it sees the evaluation's episodes.
 The fit runs on the host in float64: an unsupervised embedding can be large and nearly
 collinear, which float32 normal equations would not survive.
@@ -27,6 +27,7 @@ import numpy as np
 import envs
 from psrl_jax import checkpoint, runner
 from psrl_jax.config import Config, make_config
+from psrl_jax.evaluate import make_rollout
 from psrl_jax.methods import METHODS
 
 
@@ -34,36 +35,22 @@ def make_collect(config: Config, episodes: int):
     """Build collect(params, hparams, key) -> {"g": f32[T, episodes, n] (raw units: g(o) *
     state_scale), "s": f32[T, episodes, n], "mask": f32[T, episodes] (1 while the episode
     runs)}, T the env's episode length, with the trainer's evaluation policy at the end of
-    training. Each episode runs until it ends; the loop stops when all have."""
+    training, stepped as evaluate.make_rollout steps them."""
     policy = runner.TRAINERS[config.algo].make_train(config).policy
     env = envs.make(config.env, image_size=config.image_size, frame_stack=config.frame_stack,
                     pixels=METHODS[config.method].pixels)
     scale = jnp.asarray(config.state_scale or (1.0,) * env.state_size, jnp.float32)
     max_steps = int(env.default_params.max_steps_in_episode)
-    n = env.state_size
+    rollout = make_rollout(env, episodes)
+
+    def record(acc, t, alive, s, pred, reward):
+        g, true, mask = acc
+        return g.at[t].set(pred * scale), true.at[t].set(s), mask.at[t].set(alive)
 
     def collect(params, hparams, key):
-        act = policy(params, hparams, config.total_steps)
-        key, k_reset = jax.random.split(key)
-        obs, state = jax.vmap(env.reset)(jax.random.split(k_reset, episodes))
-
-        def step(carry):
-            t, key, obs, state, alive, g, s, mask = carry
-            key, k_env = jax.random.split(key)
-            true = jax.vmap(env.true_state)(state)
-            action, pred = act(obs, true)
-            g, s, mask = g.at[t].set(pred * scale), s.at[t].set(true), mask.at[t].set(alive)
-            obs, state, _, terminated, truncated, _ = jax.vmap(env.step)(
-                jax.random.split(k_env, episodes), state, action)
-            alive = alive * (1.0 - jnp.logical_or(terminated, truncated))
-            return t + 1, key, obs, state, alive, g, s, mask
-
-        def running(carry):  # stop once every episode has ended
-            return jnp.logical_and(carry[0] < max_steps, jnp.any(carry[4] > 0))
-
-        zeros = jnp.zeros((max_steps, episodes, n))
-        init = (0, key, obs, state, jnp.ones(episodes), zeros, zeros, jnp.zeros((max_steps, episodes)))
-        *_, g, s, mask = jax.lax.while_loop(running, step, init)
+        zeros = jnp.zeros((max_steps, episodes, env.state_size))
+        acc = (zeros, zeros, jnp.zeros((max_steps, episodes)))
+        g, s, mask = rollout(policy(params, hparams, config.total_steps), key, acc, record)
         return {"g": g, "s": s, "mask": mask}
 
     return collect

@@ -294,9 +294,7 @@ def main(argv=None) -> int:
                 raise ConfigError(f"--resume: {out} holds no sweep (no sweep.json)"
                                   + ("; continue a training run with python -m psrl_jax.train --resume"
                                      if (out / "run.json").is_file() else ""))
-            config = make_config(config_file=out / "config.yaml")
-            spec = json.loads((out / "run.json").read_text())
-            agents, chunk = spec["agents"], spec["chunk"]
+            config, agents, chunk = train.load_run(out)
             grid = json.loads((out / "sweep.json").read_text())["grid"]
         else:
             if a.env is None:
@@ -310,8 +308,6 @@ def main(argv=None) -> int:
             grid = check_grid(config, {**flags, **extra})
             agents = train.agent_grid(config, grid, a.seeds, a.seed)
             chunk = a.chunk
-            if chunk is not None and chunk < 1:
-                raise ConfigError(f"--chunk must be >= 1; got {chunk}")
             if a.dry_run:
                 return train.print_plan(config, agents, chunk)
             out = Path(a.out or f"runs/sweep-{config.env}-{time.strftime('%Y%m%d-%H%M%S')}")

@@ -136,6 +136,14 @@ def write_spec(out: Path, config: Config, agents: list[dict], chunk) -> None:
     (out / "run.json").write_text(json.dumps({"agents": agents, "chunk": chunk}, indent=1))
 
 
+def load_run(out: Path) -> tuple[Config, list[dict], int | None]:
+    """What write_spec wrote in `out`: (config, agents, chunk); ConfigError if it holds no run."""
+    if not (out / "run.json").is_file():
+        raise ConfigError(f"--resume: {out} holds no run (no run.json)")
+    spec = json.loads((out / "run.json").read_text())
+    return make_config(config_file=out / "config.yaml"), spec["agents"], spec["chunk"]
+
+
 def write_outputs(out: Path, config: Config, result, summary) -> None:
     if jax.process_index() != 0:  # one process of a multi-host run writes the files
         return
@@ -210,6 +218,8 @@ def config_from_args(a) -> tuple[Config, dict]:
         raise ConfigError(f"unknown env {a.env!r}; valid envs: {', '.join(envs.REGISTRY)}")
     if a.seeds < 1:
         raise ConfigError(f"--seeds must be >= 1; got {a.seeds}")
+    if a.chunk is not None and a.chunk < 1:
+        raise ConfigError(f"--chunk must be >= 1; got {a.chunk}")
     overrides = parse_overrides(a.set)
     for key, value in (("method", a.method), ("algo", a.algo), ("total_steps", a.total_steps)):
         if value is not None:
@@ -263,11 +273,7 @@ def main(argv=None) -> int:
     try:
         if a.resume:
             out = Path(a.resume)
-            if not (out / "run.json").is_file():
-                raise ConfigError(f"--resume: {out} holds no run (no run.json)")
-            config = make_config(config_file=out / "config.yaml")
-            spec = json.loads((out / "run.json").read_text())
-            agents, chunk = spec["agents"], spec["chunk"]
+            config, agents, chunk = load_run(out)
         else:
             if a.env is None and a.config:  # a config written by a run or a sweep names its env
                 a.env = load_yaml(a.config).get("env")
@@ -276,8 +282,6 @@ def main(argv=None) -> int:
             config, grid = config_from_args(a)
             agents = agent_grid(config, grid, a.seeds, a.seed)
             chunk = a.chunk
-            if chunk is not None and chunk < 1:
-                raise ConfigError(f"--chunk must be >= 1; got {chunk}")
             if a.dry_run:
                 return print_plan(config, agents, chunk)
             out = Path(a.out or f"runs/{config.env}-{config.method}-{time.strftime('%Y%m%d-%H%M%S')}")

@@ -182,7 +182,8 @@ def execute(config: Config, agents: list[dict], out: str | Path | None = None, p
             chunk: int | None = None, checkpoint_every: int | None = None) -> dict:
     """Train `agents`; -> dict(agents, metrics name -> np.ndarray [agents, num_evals, ...],
     state (the final TrainState when one group ran), compile_s, run_s (training time, without
-    compiling and checkpointing), checkpoint_s, groups, chunk).
+    compiling and checkpointing), checkpoint_s, steps_run (env steps this call ran, summed over agents),
+    groups, chunk).
 
     With `out`, checkpoints go to out/checkpoint/group-NNN/ and a rerun with the same `out`
     resumes from them. progress(i, metrics) is forwarded to the in-scan callback; its method
@@ -208,7 +209,7 @@ def execute(config: Config, agents: list[dict], out: str | Path | None = None, p
 
     finite = jax.jit(sharded(jax.vmap(lambda p: jnp.all(jnp.stack([jnp.all(jnp.isfinite(x)) for x in jax.tree.leaves(p)]))),
                              P("agents")))
-    compile_s, run_s, checkpoint_s, results, state = 0.0, 0.0, 0.0, [], None
+    compile_s, run_s, checkpoint_s, steps_run, results, state = 0.0, 0.0, 0.0, 0, [], None
     with _StopOnSignal() as stop:
         for g, group in enumerate(groups):
             padded = group + [group[-1]] * (size - len(group))  # one compiled program for every group
@@ -219,13 +220,14 @@ def execute(config: Config, agents: list[dict], out: str | Path | None = None, p
             like = _like(jax.eval_shape(init, keys, hparams), mesh)
             restored = checkpoint.load_progress(folder, like) if folder is not None else None
             state, metrics, done = restored if restored else (init(keys, hparams), {}, 0)
-            if compiled is None:  # one evaluation segment, the program every call runs
+            if compiled is None and done < config.num_evals:  # one evaluation segment, the program every call runs
                 t0 = time.perf_counter()
                 compiled = run.lower(state, hparams, start(0)).compile()
                 compile_s = time.perf_counter() - t0
             if hasattr(progress, "start"):
                 progress.start(g, len(padded), done)
             collected = [metrics] if metrics else []
+            first = done
             t0 = time.perf_counter()
             for i in range(done, config.num_evals):
                 state, m = compiled(state, hparams, start(i))
@@ -252,16 +254,18 @@ def execute(config: Config, agents: list[dict], out: str | Path | None = None, p
                     raise Interrupted(folder, done)
             run_s += time.perf_counter() - t0
             results.append({k: v[: len(group)] for k, v in _concat_evals(collected).items()})
+            steps = results[-1]["env_steps"].astype(np.int64)
+            steps_run += int(steps[:, -1].sum() - (steps[:, first - 1].sum() if first else 0))
     metrics = {k: np.concatenate([r[k] for r in results]) for k in results[0]}
     return {"agents": agents, "metrics": metrics, "state": state if len(groups) == 1 else None,
             "compile_s": compile_s, "run_s": run_s - checkpoint_s, "checkpoint_s": checkpoint_s,
-            "groups": len(groups), "chunk": size}
+            "steps_run": steps_run, "groups": len(groups), "chunk": size}
 
 
 def steps_per_second(result) -> float:
-    """Env steps per second summed over agents; NaN when no segment ran (a finished run resumed)."""
-    if result["run_s"] <= 0:
+    """Env steps per second summed over agents, over the segments this call ran (a resumed run counts only
+    what it ran after the resume); NaN when it ran none (a finished run opened again)."""
+    if result["steps_run"] == 0 or result["run_s"] <= 0:
         return float("nan")
-    steps = int(result["metrics"]["env_steps"][0, -1])
-    return steps * len(result["agents"]) / result["run_s"]
+    return result["steps_run"] / result["run_s"]
 

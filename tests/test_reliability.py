@@ -55,6 +55,13 @@ def test_a_run_killed_half_way_and_resumed_ends_with_the_uninterrupted_metrics(t
     for name in reference:  # bit for bit
         np.testing.assert_array_equal(resumed[name], reference[name], err_msg=name)
     assert (interrupted / "metrics.csv").read_text() == (uninterrupted / "metrics.csv").read_text()
+    config, agents, chunk = train.load_run(interrupted)
+    assert runner.execute(config, agents, interrupted, None, chunk)["compile_s"] == 0  # finished: nothing compiled
+    summary = json.loads((interrupted / "summary.json").read_text())
+    assert train.main(["--resume", str(interrupted), "--no-progress"]) == 0
+    assert json.loads((interrupted / "summary.json").read_text()) == summary  # the timing of the run is kept
+    steps = resumed["env_steps"].astype(np.int64)  # [agents, evals]: the speed counts only what the resume ran
+    np.testing.assert_allclose(summary["env_steps_per_s"] * summary["run_s"], (steps[:, -1] - steps[:, done - 1]).sum())
 
 
 def test_same_config_and_seed_give_bit_identical_metrics():

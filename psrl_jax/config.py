@@ -58,6 +58,8 @@ class Config:
     # network
     conv: tuple = _field(((32, 8, 4), (64, 4, 2), (64, 3, 1)), doc="CNN layers as (channels, kernel, stride)")
     hidden: int = _field(256, low=1, doc="width of the encoder's dense layer and of the heads")
+    cnn_dtype: str = _field("float32", choices=("float32", "bfloat16"),
+                            doc="compute dtype of the CNN encoder (parameters and heads stay float32)")
     state_scale: tuple = _field((), doc="per-dimension scale of s: g predicts s / state_scale (default 1)")
     # DDQN
     buffer_size: int = _field(50_000, low=1, doc="replay capacity in transitions, per agent")

@@ -54,12 +54,14 @@ class Conv(nn.Module):
     kernel_size: int
     stride: int
     im2col: bool | None = None  # None: im2col on the CPU backend, XLA's convolution elsewhere
+    dtype: str = "float32"  # compute dtype; the parameters stay float32
 
     @nn.compact
     def __call__(self, x):
         kernel = self.param("kernel", _init(np.sqrt(2)),
                             (self.kernel_size, self.kernel_size, x.shape[-1], self.features))
         bias = self.param("bias", nn.initializers.zeros, (self.features,))
+        x, kernel, bias = (v.astype(self.dtype) for v in (x, kernel, bias))
         im2col = jax.default_backend() == "cpu" if self.im2col is None else self.im2col
         if im2col:
             y = im2col_conv(x, kernel, self.stride)
@@ -70,20 +72,26 @@ class Conv(nn.Module):
 
 
 class Encoder(nn.Module):
-    """uint8[..., L, H, W] frame stack -> float32[..., hidden] features (Nature-style CNN)."""
+    """uint8[..., L, H, W] frame stack -> float32[..., hidden] features (Nature-style CNN).
+
+    dtype "bfloat16" runs the convolutions and the dense layer in bfloat16 (tensor cores) on
+    float32 parameters; the features come out float32.
+    """
 
     conv: Sequence[tuple[int, int, int]]
     hidden: int
+    dtype: str = "float32"
 
     @nn.compact
     def __call__(self, frames):
-        x = jnp.moveaxis(frames, -3, -1).astype(jnp.float32) / 255.0  # frames become channels
+        x = jnp.moveaxis(frames, -3, -1).astype(self.dtype) / 255.0  # frames become channels
         batch = x.shape[:-3]
         x = x.reshape(-1, *x.shape[-3:])
         for channels, kernel, stride in self.conv:
-            x = nn.relu(Conv(channels, kernel, stride)(x))
+            x = nn.relu(Conv(channels, kernel, stride, dtype=self.dtype)(x))
         x = x.reshape(*batch, -1)
-        return nn.relu(_dense(self.hidden)(x))
+        dense = nn.Dense(self.hidden, dtype=self.dtype, kernel_init=_init(np.sqrt(2)), bias_init=nn.initializers.zeros)
+        return nn.relu(dense(x)).astype(jnp.float32)
 
 
 class Torso(nn.Module):
@@ -95,6 +103,7 @@ class Torso(nn.Module):
     conv: Sequence[tuple[int, int, int]]
     hidden: int
     state_scale: Sequence[float]
+    cnn_dtype: str = "float32"
 
     def scaled(self, s):
         """s f32[..., n] in raw units -> s / state_scale, the units of g."""
@@ -108,7 +117,7 @@ class Torso(nn.Module):
         if not self.method.pixels:  # the true-state baseline: the same heads on s
             g = self.scaled(obs)
             return g, g, zeros_h
-        f = Encoder(self.conv, self.hidden)(obs)
+        f = Encoder(self.conv, self.hidden, self.cnn_dtype)(obs)
         if not self.method.bottleneck:
             return f, jnp.zeros((*batch, self.state_size)), zeros_h
         g = _dense(self.state_size, 1.0)(f)

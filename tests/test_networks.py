@@ -32,6 +32,20 @@ def test_im2col_equals_xla_convolution():
         np.testing.assert_allclose(im2col_conv(x, w, stride), ref, rtol=1e-4, atol=1e-4)
 
 
+def test_bfloat16_encoder_keeps_float32_parameters_and_matches_the_float32_one():
+    obs = _frames()
+    f32, bf16 = QNetwork(_torso(), 2), QNetwork(_torso().clone(cnn_dtype="bfloat16"), 2)
+    params = f32.init(jax.random.key(0), obs, 1)
+    assert jax.tree.structure(bf16.init(jax.random.key(0), obs, 1)) == jax.tree.structure(params)  # same checkpoints
+    ref, low = f32.apply(params, obs, 1), bf16.apply(params, obs, 1)
+    assert all(x.dtype == jnp.float32 for x in jax.tree.leaves(params)) and low["q"].dtype == jnp.float32
+    assert not np.array_equal(low["state"], ref["state"])  # the CNN really ran in bfloat16
+    scale = np.abs(np.asarray(ref["state"])).max()
+    np.testing.assert_allclose(low["state"], ref["state"], atol=0.05 * scale)  # 8 mantissa bits, 3 layers
+    grads = jax.grad(lambda p: jnp.sum(bf16.apply(p, obs, 1)["q"]))(params)
+    assert all(g.dtype == jnp.float32 for g in jax.tree.leaves(grads))
+
+
 def test_latent_is_masked_to_the_first_k_with_k_traced():
     net = QNetwork(_torso(k_max=3), num_actions=2)
     obs = _frames()

@@ -29,8 +29,8 @@ def _init(scale: float):
     return nn.initializers.variance_scaling(scale * scale, "fan_in", "normal")
 
 
-def _dense(features: int, scale: float = np.sqrt(2)) -> nn.Dense:
-    return nn.Dense(features, kernel_init=_init(scale), bias_init=nn.initializers.zeros)
+def _dense(features: int, scale: float = np.sqrt(2), dtype=None) -> nn.Dense:
+    return nn.Dense(features, dtype=dtype, kernel_init=_init(scale), bias_init=nn.initializers.zeros)
 
 
 def im2col_conv(x, kernel, stride: int):
@@ -90,8 +90,7 @@ class Encoder(nn.Module):
         for channels, kernel, stride in self.conv:
             x = nn.relu(Conv(channels, kernel, stride, dtype=self.dtype)(x))
         x = x.reshape(*batch, -1)
-        dense = nn.Dense(self.hidden, dtype=self.dtype, kernel_init=_init(np.sqrt(2)), bias_init=nn.initializers.zeros)
-        return nn.relu(dense(x)).astype(jnp.float32)
+        return nn.relu(_dense(self.hidden, dtype=self.dtype)(x)).astype(jnp.float32)
 
 
 class Torso(nn.Module):

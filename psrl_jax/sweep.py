@@ -199,9 +199,7 @@ def plot_sweep(grid: dict, ranking: list[dict], path: str | Path, title: str) ->
 def prepare(out: Path, config: Config, grid: dict, agents: list[dict], chunk) -> None:
     """What a resume needs, written before training: the trainer's config.yaml and run.json,
     and sweep.json (the grid). Refuses a folder that already holds a run."""
-    if (out / "checkpoint").exists():
-        raise ConfigError(f"{out} already holds a run; continue it with python -m psrl_jax.sweep --resume {out}, "
-                          "or choose another --out")
+    train.refuse_existing_run(out, "psrl_jax.sweep")
     train.write_spec(out, config, agents, chunk)
     if jax.process_index() == 0:
         (out / "sweep.json").write_text(json.dumps({"grid": grid}, indent=1))
@@ -320,14 +318,9 @@ def main(argv=None) -> int:
     print(f"{'resuming' if a.resume else 'sweeping'} {', '.join(keys)}: {len(agents) // seeds} grid point(s) x "
           f"{seeds} seed(s) = {len(agents)} agent(s) on {config.env} with {config.method} "
           f"({config.algo}), {config.total_steps:,} env steps each; compiling...", flush=True)
-    try:
-        result = train.execute(config, agents, out, not a.no_progress, chunk)
-    except runner.Interrupted as e:
-        print(f"\n{e}. Resume with: python -m psrl_jax.sweep --resume {out}", file=sys.stderr)
-        return 130
-    except runner.RunFailed as e:
-        print(f"\nerror: {e}", file=sys.stderr)
-        return 3
+    result, code = train.execute_for_cli(config, agents, out, not a.no_progress, chunk, "psrl_jax.sweep")
+    if code is not None:
+        return code
     rows = table(result, keys)
     ranking = rank(rows, keys)
     print_ranking(config, result, ranking, keys)

@@ -105,6 +105,19 @@ def execute(config: Config, agents: list[dict], out=None, progress: bool = True,
     return result
 
 
+def execute_for_cli(config: Config, agents: list[dict], out: Path, progress: bool, chunk, command: str):
+    """`execute` for a command line -> (result, None), or (None, exit code) once the reason the run
+    stopped is printed: 130 on a signal (with the `--resume` line of `command`), 3 on a RunFailed."""
+    try:
+        return execute(config, agents, out, progress, chunk), None
+    except runner.Interrupted as e:
+        print(f"\n{e}. Resume with: python -m {command} --resume {out}", file=sys.stderr)
+        return None, 130
+    except runner.RunFailed as e:
+        print(f"\nerror: {e}", file=sys.stderr)
+        return None, 3
+
+
 def summarise(result) -> list[dict]:
     """Final return and state MSE per grid point (k, beta, ...): mean and std over seeds."""
     names = hparam_names(result["agents"])
@@ -134,6 +147,13 @@ def write_spec(out: Path, config: Config, agents: list[dict], chunk) -> None:
     out.mkdir(parents=True, exist_ok=True)
     (out / "config.yaml").write_text(yaml.safe_dump(to_dict(config), sort_keys=False))
     (out / "run.json").write_text(json.dumps({"agents": agents, "chunk": chunk}, indent=1))
+
+
+def refuse_existing_run(out: Path, command: str) -> None:
+    """ConfigError if `out` already holds a run (its checkpoints), naming `command`'s --resume."""
+    if (out / "checkpoint").exists():
+        raise ConfigError(f"{out} already holds a run; continue it with python -m {command} --resume {out}, "
+                          "or choose another --out")
 
 
 def load_run(out: Path) -> tuple[Config, list[dict], int | None]:
@@ -288,22 +308,16 @@ def main(argv=None) -> int:
             if a.dry_run:
                 return print_plan(config, agents, chunk)
             out = Path(a.out or f"runs/{config.env}-{config.method}-{time.strftime('%Y%m%d-%H%M%S')}")
-            if (out / "checkpoint").exists():
-                raise ConfigError(f"{out} already holds a run; continue it with --resume {out}, or choose another --out")
+            refuse_existing_run(out, "psrl_jax.train")
             write_spec(out, config, agents, chunk)
     except ConfigError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
     print(f"{'resuming' if a.resume else 'training'} {len(agents)} agent(s) on {config.env} with {config.method} "
           f"({config.algo}), {config.total_steps:,} env steps each; compiling...", flush=True)
-    try:
-        result = execute(config, agents, out, not a.no_progress, chunk)
-    except runner.Interrupted as e:
-        print(f"\n{e}. Resume with: python -m psrl_jax.train --resume {out}", file=sys.stderr)
-        return 130
-    except runner.RunFailed as e:
-        print(f"\nerror: {e}", file=sys.stderr)
-        return 3
+    result, code = execute_for_cli(config, agents, out, not a.no_progress, chunk, "psrl_jax.train")
+    if code is not None:
+        return code
     summary = summarise(result)
     print_summary(config, result, summary)
     write_outputs(out, config, result, summary)

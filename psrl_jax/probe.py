@@ -25,8 +25,8 @@ import jax.numpy as jnp
 import numpy as np
 
 import envs
-from psrl_jax import checkpoint, runner
-from psrl_jax.config import Config, make_config
+from psrl_jax import checkpoint, runner, train
+from psrl_jax.config import Config
 from psrl_jax.evaluate import make_rollout
 from psrl_jax.methods import METHODS
 
@@ -106,8 +106,8 @@ def probe_run(run_dir: str | Path, agents: list[int], episodes: int, seed: int =
     raw_mse (g(o) against s on the held-out episodes), probe_mse (the linear probe fitted on
     the first episodes, scored on the held-out ones), fit_steps, test_steps."""
     run_dir = Path(run_dir)
-    config = make_config(config_file=run_dir / "config.yaml")
-    spec = [json.loads((run_dir / "run.json").read_text())["agents"][i] for i in agents]
+    config, run_agents, _ = train.load_run(run_dir)
+    spec = [run_agents[i] for i in agents]
     params = restore_params(run_dir, agents)
     hparams = jax.tree.map(lambda *x: jnp.stack(x), *[runner.agent_hparams(config, a) for a in spec])
     keys = jnp.stack([jax.random.split(jax.random.fold_in(jax.random.key(seed), a["seed"])) for a in spec])

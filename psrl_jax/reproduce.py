@@ -96,9 +96,10 @@ def check_folder(folder: Path, config: Config, agents: list[dict]) -> None:
     resuming it would mix two experiments."""
     if not (folder / "run.json").is_file():
         return
-    old = to_dict(make_config(config_file=folder / "config.yaml"))
+    old_config, old_agents, _ = train.load_run(folder)
+    old = to_dict(old_config)
     changed = [f"{k} {old[k]!r} there, {v!r} now" for k, v in to_dict(config).items() if old[k] != v]
-    if json.loads((folder / "run.json").read_text())["agents"] != json.loads(json.dumps(agents)):
+    if old_agents != json.loads(json.dumps(agents)):
         changed.append("other agents (seeds or grid)")
     if changed:
         raise ConfigError(f"{folder} holds a run of another experiment ({'; '.join(changed)}); "
@@ -398,9 +399,8 @@ def paper_claims(env: str, algo: str) -> dict[str, list[Claim]]:
     e2es = [("better", "PSRL-0", "E2E"), ("better", "PSRL-0", "E2E-(0+n)")]
     no_gain_k = [("not_better", f"PSRL-{k}", "PSRL-0") for k in KS[1:]]
     pre = {m: [f"{m} {100 * f:g}%" for f in FRACS] for m in ("repr-first", "policy-first")}
-    beats_policy_first = Claim("the policy first baseline is nearly always poor",
-                               [("better", "PSRL-0", p) for p in pre["policy-first"]])
-    beats_repr_first = [("better", "PSRL-0", p) for p in pre["repr-first"]]
+    beats_repr_first, beats_policy_first = ([("better", "PSRL-0", p) for p in pre[m]]
+                                            for m in ("repr-first", "policy-first"))
     main = {
         "acrobot": [
             Claim("PSRL is essentially as effective as learning in its fully observable counterpart",
@@ -446,7 +446,7 @@ def paper_claims(env: str, algo: str) -> dict[str, list[Claim]]:
     if DEFAULT_ALGO[env] == "ddqn":  # the paper's setting of the env, whatever algo ran
         ablations = [Claim("the joint representation and policy training in PSRL appears uniformly more "
                            "advantageous than [representation first] in the DQN setting", beats_repr_first),
-                     Claim("... and than [policy first]", [("better", "PSRL-0", p) for p in pre["policy-first"]])]
+                     Claim("... and than [policy first]", beats_policy_first)]
     else:
         ablations = [{
             "pendulum": Claim("neither the representation first nor the policy first baselines are as effective "
@@ -457,7 +457,7 @@ def paper_claims(env: str, algo: str) -> dict[str, list[Claim]]:
                                          [("better", p, "PSRL-0") for p in pre["repr-first"]], any_of=True),
             "reacher": Claim("representation first is ... indistinguishable from PSRL in [Reacher]",
                              [("comparable", p, "PSRL-0") for p in pre["repr-first"]]),
-        }[env], beats_policy_first]
+        }[env], Claim("the policy first baseline is nearly always poor", beats_policy_first)]
     paper_mse = PAPER_TABLE1[env][0][0]
     interpretability = [
         Claim("while PSRL yields highly accurate state predictions, latent embedding in E2E is entirely "

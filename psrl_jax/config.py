@@ -209,11 +209,11 @@ def validate(config: Config) -> None:
         raise ConfigError(f"method {config.method} runs with algo {method.algo}; got algo {config.algo}")
     env = envs.make(config.env, pixels=False)
     discrete = hasattr(env.action_space(), "n")
-    if config.algo == "ddqn" and not discrete and method.algo:
-        raise ConfigError(f"method {config.method} runs with algo ddqn, which needs discrete actions; {config.env} "
-                          "has continuous ones: use " + ", ".join(m for m, v in METHODS.items() if v.algo == "ppo"))
-    if config.algo == "ddqn" and not discrete:
-        raise ConfigError(f"algo ddqn needs discrete actions; {config.env} has continuous ones: use algo ppo")
+    if config.algo == "ddqn" and not discrete:  # a method made for DDQN has PPO twins to name instead
+        what, use = ((f"method {config.method} runs with algo ddqn, which",
+                      ", ".join(m for m, v in METHODS.items() if v.algo == "ppo")) if method.algo
+                     else ("algo ddqn", "algo ppo"))
+        raise ConfigError(f"{what} needs discrete actions; {config.env} has continuous ones: use {use}")
     if config.state_scale and len(config.state_scale) != env.state_size:
         raise ConfigError(f"state_scale must have {env.state_size} entries for {config.env} "
                           f"(its true-state size); got {len(config.state_scale)}")

@@ -108,6 +108,10 @@ class Torso(nn.Module):
         """s f32[..., n] in raw units -> s / state_scale, the units of g."""
         return s / jnp.asarray(self.state_scale, jnp.float32)
 
+    def with_state(self, z, s):
+        """[z, s / state_scale]: the input of the asymmetric critics (adqn, appo)."""
+        return jnp.concatenate([z, self.scaled(s)], axis=-1)
+
     @nn.compact
     def __call__(self, obs, k, s=None, state_input=False):
         """state_input (bool, may be traced): read s in place of g(o) (policy-first pretraining)."""
@@ -144,8 +148,7 @@ class QNetwork(nn.Module):
         z, g, h = self.torso(obs, k, s, state_input)
         out = {"q": _mlp(z, self.torso.hidden, self.num_actions, 1.0, nn.relu), "state": g, "latent": h}
         if self.torso.method.asymmetric:
-            zs = jnp.concatenate([z, self.torso.scaled(s)], axis=-1)
-            out["critic_q"] = _mlp(zs, self.torso.hidden, self.num_actions, 1.0, nn.relu)
+            out["critic_q"] = _mlp(self.torso.with_state(z, s), self.torso.hidden, self.num_actions, 1.0, nn.relu)
         return out
 
 
@@ -161,7 +164,7 @@ class ActorCritic(nn.Module):
     def __call__(self, obs, k, s=None, state_input=False):
         z, g, h = self.torso(obs, k, s, state_input)
         actor = _mlp(z, self.torso.hidden, self.action_dim, 0.01, nn.tanh)
-        zv = jnp.concatenate([z, self.torso.scaled(s)], axis=-1) if self.torso.method.asymmetric else z
+        zv = self.torso.with_state(z, s) if self.torso.method.asymmetric else z
         value = _mlp(zv, self.torso.hidden, 1, 1.0, nn.tanh)[..., 0]
         log_std = self.param("log_std", nn.initializers.zeros, (self.action_dim,))
         return {"actor": actor, "log_std": log_std, "value": value, "state": g, "latent": h}

@@ -42,7 +42,8 @@ def make_train(config: Config, progress=None):
     num_actions = env.action_space().n
     state_scale = tuple(config.state_scale or (1.0,) * env.state_size)
     scale = jnp.asarray(state_scale, jnp.float32)
-    torso = Torso(method, env.state_size, config.k_max, config.conv, config.hidden, state_scale, config.cnn_dtype)
+    torso = Torso(method, env.state_size, config.k_max, config.conv, config.hidden, state_scale,
+                  config.cnn_dtype, config.conv_impl)
     net = QNetwork(torso, num_actions)
     E = config.num_envs
     sizes = budget(config)

@@ -53,7 +53,7 @@ class Conv(nn.Module):
     features: int
     kernel_size: int
     stride: int
-    im2col: bool | None = None  # None: im2col on the CPU backend, XLA's convolution elsewhere
+    impl: str = "auto"  # "im2col", "xla", or "auto": im2col on the CPU backend, XLA's convolution elsewhere
     dtype: str = "float32"  # compute dtype; the parameters stay float32
 
     @nn.compact
@@ -62,8 +62,7 @@ class Conv(nn.Module):
                             (self.kernel_size, self.kernel_size, x.shape[-1], self.features))
         bias = self.param("bias", nn.initializers.zeros, (self.features,))
         x, kernel, bias = (v.astype(self.dtype) for v in (x, kernel, bias))
-        im2col = jax.default_backend() == "cpu" if self.im2col is None else self.im2col
-        if im2col:
+        if self.impl == "im2col" or (self.impl == "auto" and jax.default_backend() == "cpu"):
             y = im2col_conv(x, kernel, self.stride)
         else:
             y = jax.lax.conv_general_dilated(x, kernel, (self.stride,) * 2, "VALID",
@@ -75,12 +74,13 @@ class Encoder(nn.Module):
     """uint8[..., L, H, W] frame stack -> float32[..., hidden] features (Nature-style CNN).
 
     dtype "bfloat16" runs the convolutions and the dense layer in bfloat16 (tensor cores) on
-    float32 parameters; the features come out float32.
+    float32 parameters; the features come out float32. conv_impl is `Conv.impl`.
     """
 
     conv: Sequence[tuple[int, int, int]]
     hidden: int
     dtype: str = "float32"
+    conv_impl: str = "auto"
 
     @nn.compact
     def __call__(self, frames):
@@ -88,7 +88,7 @@ class Encoder(nn.Module):
         batch = x.shape[:-3]
         x = x.reshape(-1, *x.shape[-3:])
         for channels, kernel, stride in self.conv:
-            x = nn.relu(Conv(channels, kernel, stride, dtype=self.dtype)(x))
+            x = nn.relu(Conv(channels, kernel, stride, self.conv_impl, self.dtype)(x))
         x = x.reshape(*batch, -1)
         return nn.relu(_dense(self.hidden, dtype=self.dtype)(x)).astype(jnp.float32)
 
@@ -103,6 +103,7 @@ class Torso(nn.Module):
     hidden: int
     state_scale: Sequence[float]
     cnn_dtype: str = "float32"
+    conv_impl: str = "auto"
 
     def scaled(self, s):
         """s f32[..., n] in raw units -> s / state_scale, the units of g."""
@@ -120,7 +121,7 @@ class Torso(nn.Module):
         if not self.method.pixels:  # the true-state baseline: the same heads on s
             g = self.scaled(obs)
             return g, g, zeros_h
-        f = Encoder(self.conv, self.hidden, self.cnn_dtype)(obs)
+        f = Encoder(self.conv, self.hidden, self.cnn_dtype, self.conv_impl)(obs)
         if not self.method.bottleneck:
             return f, jnp.zeros((*batch, self.state_size)), zeros_h
         g = _dense(self.state_size, 1.0)(f)

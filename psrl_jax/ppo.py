@@ -42,7 +42,8 @@ def make_train(config: Config, progress=None):
     action_dim = space.n if discrete else space.shape[0]
     state_scale = tuple(config.state_scale or (1.0,) * env.state_size)
     scale = jnp.asarray(state_scale, jnp.float32)
-    torso = Torso(method, env.state_size, config.k_max, config.conv, config.hidden, state_scale, config.cnn_dtype)
+    torso = Torso(method, env.state_size, config.k_max, config.conv, config.hidden, state_scale,
+                  config.cnn_dtype, config.conv_impl)
     net = ActorCritic(torso, action_dim)
     E, T = config.num_envs, config.rollout_len
     batch_size = E * T

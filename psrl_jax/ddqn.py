@@ -40,10 +40,8 @@ def make_train(config: Config, progress=None):
     method = METHODS[config.method]
     env = envs.make(config.env, image_size=config.image_size, frame_stack=config.frame_stack, pixels=method.pixels)
     num_actions = env.action_space().n
-    state_scale = tuple(config.state_scale or (1.0,) * env.state_size)
-    scale = jnp.asarray(state_scale, jnp.float32)
-    torso = Torso(method, env.state_size, config.k_max, config.conv, config.hidden, state_scale,
-                  config.cnn_dtype, config.conv_impl)
+    torso = Torso.from_config(config, method, env.state_size)
+    scale = jnp.asarray(torso.state_scale, jnp.float32)
     net = QNetwork(torso, num_actions)
     E = config.num_envs
     sizes = budget(config)

@@ -40,10 +40,8 @@ def make_train(config: Config, progress=None):
     space = env.action_space()
     discrete = hasattr(space, "n")
     action_dim = space.n if discrete else space.shape[0]
-    state_scale = tuple(config.state_scale or (1.0,) * env.state_size)
-    scale = jnp.asarray(state_scale, jnp.float32)
-    torso = Torso(method, env.state_size, config.k_max, config.conv, config.hidden, state_scale,
-                  config.cnn_dtype, config.conv_impl)
+    torso = Torso.from_config(config, method, env.state_size)
+    scale = jnp.asarray(torso.state_scale, jnp.float32)
     net = ActorCritic(torso, action_dim)
     E, T = config.num_envs, config.rollout_len
     batch_size = E * T

@@ -232,8 +232,12 @@ def validate(config: Config) -> None:
     if config.algo == "ddqn":
         if config.batch_size > config.buffer_size:
             raise ConfigError(f"batch_size ({config.batch_size}) must be <= buffer_size ({config.buffer_size})")
-        if config.buffer_size < 2 * config.num_envs:
-            raise ConfigError(f"buffer_size must be >= 2 * num_envs = {2 * config.num_envs}")
+        if config.buffer_size < (config.frame_stack + 1) * config.num_envs:
+            raise ConfigError(f"buffer_size ({config.buffer_size}) must be >= (frame_stack + 1) x num_envs = "
+                              f"{(config.frame_stack + 1) * config.num_envs}, so a stack and its successor fit")
+        if config.learning_starts < 2 * config.num_envs:
+            raise ConfigError(f"learning_starts ({config.learning_starts}) must be >= 2 x num_envs = "
+                              f"{2 * config.num_envs}: two vector steps before the first sample")
     if config.algo == "ppo" and (config.num_envs * config.rollout_len) % config.minibatches:
         raise ConfigError(f"minibatches ({config.minibatches}) must divide num_envs * rollout_len "
                           f"({config.num_envs * config.rollout_len})")

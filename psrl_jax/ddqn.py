@@ -1,8 +1,9 @@
 """Double DQN with PSRL-K, from pixels: one jitted `lax.scan`, vmappable over agents.
 
 make_train(config)(key, hparams) -> (TrainState, metrics). Each agent steps `num_envs`
-envs with epsilon-greedy actions, keeps a replay buffer of frame stacks and true states on
-the device (flashbax), and after `train_every` vector steps takes one gradient step on
+envs with epsilon-greedy actions, keeps a replay buffer of frames and true states on the
+device (`psrl_jax.replay`, which rebuilds frame stacks as it samples), and after
+`train_every` vector steps takes one gradient step on
     ddqn_loss (adqn_loss for adqn) + beta * supervised_loss(g(o), s / state_scale),
 copying the online network to the target every `target_every` env steps. The buffer is
 first filled with `learning_starts` steps of uniformly random actions. The two-stage
@@ -12,7 +13,6 @@ starts when RL does, so its pretraining data come from random actions.
 
 from __future__ import annotations
 
-import flashbax as fbx
 import jax
 import jax.numpy as jnp
 import optax
@@ -24,6 +24,7 @@ from psrl_jax.evaluate import make_evaluate
 from psrl_jax.loop import make_loop
 from psrl_jax.methods import METHODS
 from psrl_jax.networks import QNetwork, Torso, keep_frozen
+from psrl_jax.replay import make_replay
 from psrl_jax.train_state import TrainState
 
 
@@ -45,8 +46,7 @@ def make_train(config: Config, progress=None):
     net = QNetwork(torso, num_actions)
     E = config.num_envs
     sizes = budget(config)
-    buffer = fbx.make_flat_buffer(max_length=config.buffer_size, min_length=config.batch_size,
-                                  sample_batch_size=config.batch_size, add_sequences=False, add_batch_size=E)
+    buffer = make_replay(config.buffer_size, E, config.batch_size, config.frame_stack if method.pixels else None)
 
     def optimizer(hp):
         return optax.chain(optax.clip_by_global_norm(config.max_grad_norm), optax.adam(hp.lr))
@@ -103,7 +103,7 @@ def make_train(config: Config, progress=None):
         eps = epsilon(hp, ts.env_steps, ph)
         ts, (ret_sum, ended) = jax.lax.scan(lambda t, _: env_step(t, hp, eps, ph), ts, None, config.train_every)
         key, k_sample = jax.random.split(ts.key)
-        batch = buffer.sample(ts.buffer, k_sample).experience
+        batch = buffer.sample(ts.buffer, k_sample)
         y = targets(ts, batch.first, batch.second, hp, ph)
         grads, aux = jax.grad(loss_fn, has_aux=True)(ts.params, batch.first, y, hp, ph)
         updates, opt_state = optimizer(hp).update(grads, ts.opt_state, ts.params)

@@ -19,7 +19,7 @@ class TrainState:
     opt_state: Any  # optax state
     env_state: Any  # the agent's num_envs environments (leaves [E, ...])
     obs: jax.Array  # their current observations [E, ...]
-    buffer: Any  # DDQN's replay buffer (flashbax state); None for PPO, whose rollouts live in one update
+    buffer: Any  # DDQN's replay buffer (replay.ReplayState); None for PPO, whose rollouts live in one update
     key: jax.Array  # PRNG key
     env_steps: jax.Array  # int32: environment steps taken
     updates: jax.Array  # int32: gradient updates made

@@ -38,6 +38,15 @@ def test_bad_values_name_the_key_and_the_allowed_values(overrides, message):
         make_config("pendulum", overrides=overrides)
 
 
+@pytest.mark.parametrize("overrides,message", [
+    ({"buffer_size": 150, "batch_size": 32}, r"buffer_size \(150\) must be >= \(frame_stack \+ 1\) x num_envs = 160"),
+    ({"learning_starts": 40}, r"learning_starts \(40\) must be >= 2 x num_envs = 64"),
+])
+def test_bad_replay_sizes_name_the_bound(overrides, message):
+    with pytest.raises(ConfigError, match=message):
+        make_config("cartpole", overrides=overrides)
+
+
 def test_unknown_env_lists_the_envs():
     with pytest.raises(ConfigError, match="unknown env 'pong'; valid envs: cartpole"):
         make_config("pong")

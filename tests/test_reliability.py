@@ -97,7 +97,7 @@ def test_memory_plan_chunks_and_refuses_what_cannot_fit(monkeypatch):
     config = make_config("cartpole", overrides={**TINY, "buffer_size": 4000, "total_steps": 8000})
     trainer = runner.TRAINERS["ddqn"].make_train(config)
     per_agent = runner.agent_bytes(config, trainer)
-    frames = 4000 * 2 * 16 * 16  # the replay buffer's uint8 frame stacks
+    frames = 4000 * 16 * 16  # the replay buffer keeps one uint8 frame per transition
     assert frames <= per_agent <= 1.5 * frames
     monkeypatch.setattr(runner, "device_memory_bytes", lambda: int(10.5 * per_agent / runner.MEMORY_FRACTION))
     assert runner.plan_chunks(config, trainer, 32, None) == 10

@@ -35,12 +35,26 @@ def save(path: str | Path, tree) -> Path:
     return path
 
 
+class Incompatible(Exception):
+    """A checkpoint whose tree differs from the one this version of psrl-jax builds."""
+
+
 def restore(path: str | Path, like=None):
     """Read a tree saved by `save`, with the structure, shapes and key types of `like`
-    (without `like`: nested dicts of arrays, keys as raw uint32 data)."""
+    (without `like`: nested dicts of arrays, keys as raw uint32 data). Raises Incompatible
+    when the saved tree has other entries than `like`."""
+    path = Path(path).resolve()
     if like is None:
-        return ocp.StandardCheckpointer().restore(Path(path).resolve())
-    raw = ocp.StandardCheckpointer().restore(Path(path).resolve(), jax.tree.map(ocp.utils.to_shape_dtype_struct, _raw(like)))
+        return ocp.StandardCheckpointer().restore(path)
+    try:
+        raw = ocp.StandardCheckpointer().restore(path, jax.tree.map(ocp.utils.to_shape_dtype_struct, _raw(like)))
+    except ValueError as e:  # orbax's word for a tree that does not match
+        lines = str(e).splitlines()
+        differ = [line[:-1] for line in lines if line.endswith(":") and " " not in line]
+        what = f"its {', '.join(differ)} differ from this version's" if differ else lines[0]
+        raise Incompatible(f"cannot resume from {path}, written by another version of psrl-jax? {what}; "
+                           "start the run again (without --resume) or resume it with the version that "
+                           "wrote it") from None
     return jax.tree.map(lambda r, x: jax.random.wrap_key_data(r, impl=jax.random.key_impl(x)) if _is_key(x) else r,
                         raw, like)
 

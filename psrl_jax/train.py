@@ -26,7 +26,7 @@ import yaml
 from tqdm import tqdm
 
 import envs
-from psrl_jax import plots, runner
+from psrl_jax import checkpoint, plots, runner
 from psrl_jax.config import ConfigError, Config, load_yaml, make_config, parse_overrides, to_dict
 from psrl_jax.methods import METHODS
 
@@ -107,7 +107,8 @@ def execute(config: Config, agents: list[dict], out=None, progress: bool = True,
 
 def execute_for_cli(config: Config, agents: list[dict], out: Path, progress: bool, chunk, command: str):
     """`execute` for a command line -> (result, None), or (None, exit code) once the reason the run
-    stopped is printed: 130 on a signal (with the `--resume` line of `command`), 3 on a RunFailed."""
+    stopped is printed: 130 on a signal (with the `--resume` line of `command`), 3 on a RunFailed,
+    2 on a checkpoint this version cannot resume."""
     try:
         return execute(config, agents, out, progress, chunk), None
     except runner.Interrupted as e:
@@ -116,6 +117,9 @@ def execute_for_cli(config: Config, agents: list[dict], out: Path, progress: boo
     except runner.RunFailed as e:
         print(f"\nerror: {e}", file=sys.stderr)
         return None, 3
+    except checkpoint.Incompatible as e:
+        print(f"error: {e}", file=sys.stderr)
+        return None, 2
 
 
 def summarise(result) -> list[dict]:

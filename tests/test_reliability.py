@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from psrl_jax import runner, train
+from psrl_jax import checkpoint, runner, train
 from psrl_jax.config import make_config
 
 TINY = {"image_size": 16, "frame_stack": 2, "conv": [[8, 4, 2]], "hidden": 16, "num_envs": 2, "eval_envs": 2,
@@ -106,3 +106,11 @@ def test_memory_plan_chunks_and_refuses_what_cannot_fit(monkeypatch):
     monkeypatch.setattr(runner, "device_memory_bytes", lambda: per_agent)
     with pytest.raises(runner.MemoryTooSmall, match=r"one agent needs about .* GiB .*lower buffer_size"):
         runner.plan_chunks(config, trainer, 2, None)
+
+
+def test_a_checkpoint_of_another_tree_is_refused_naming_what_differs(tmp_path):
+    checkpoint.save(tmp_path / "old", {"params": np.zeros(3), "buffer": {"experience": np.zeros(2)}})
+    like = {"params": np.zeros(3), "buffer": {"frames": np.zeros(2, np.uint8)}}
+    with pytest.raises(checkpoint.Incompatible, match=r"another version.*buffer.*frames.*without --resume"):
+        checkpoint.restore(tmp_path / "old", like)
+    np.testing.assert_array_equal(checkpoint.restore(tmp_path / "old", {"params": np.zeros(3), "buffer": {"experience": np.ones(2)}})["params"], np.zeros(3))

@@ -42,7 +42,7 @@ class Incompatible(Exception):
 def restore(path: str | Path, like=None):
     """Read a tree saved by `save`, with the structure, shapes and key types of `like`
     (without `like`: nested dicts of arrays, keys as raw uint32 data). Raises Incompatible
-    when the saved tree has other entries than `like`."""
+    when orbax cannot restore it into `like`'s tree (other entries, shapes or dtypes)."""
     path = Path(path).resolve()
     if like is None:
         return ocp.StandardCheckpointer().restore(path)

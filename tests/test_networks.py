@@ -32,6 +32,15 @@ def test_im2col_equals_xla_convolution():
         np.testing.assert_allclose(im2col_conv(x, w, stride), ref, rtol=1e-4, atol=1e-4)
 
 
+def test_conv_impl_choices_give_one_network():
+    obs = _frames()
+    nets = {impl: QNetwork(_torso().clone(conv_impl=impl), 2) for impl in ("im2col", "xla")}
+    params = nets["xla"].init(jax.random.key(0), obs, 1)
+    assert jax.tree.structure(nets["im2col"].init(jax.random.key(0), obs, 1)) == jax.tree.structure(params)
+    out = {impl: net.apply(params, obs, 1)["q"] for impl, net in nets.items()}
+    np.testing.assert_allclose(out["im2col"], out["xla"], rtol=1e-4, atol=1e-5)
+
+
 def test_bfloat16_encoder_keeps_float32_parameters_and_matches_the_float32_one():
     obs = _frames()
     f32, bf16 = QNetwork(_torso(), 2), QNetwork(_torso().clone(cnn_dtype="bfloat16"), 2)

@@ -64,9 +64,12 @@ def make_replay(capacity: int, num_envs: int, batch_size: int, frame_stack: int 
         raise ValueError(f"capacity {capacity} holds {C} steps of {num_envs} envs; it needs at least {L + 1}")
     stacked = frame_stack is not None
 
+    def fields(transition: dict) -> dict:
+        """What goes to `data`: every field but a frame stack, which goes to `frames`."""
+        return {k: v for k, v in transition.items() if not (stacked and k == "obs")}
+
     def init(example: dict) -> ReplayState:
-        fields = {k: v for k, v in example.items() if not (stacked and k == "obs")}
-        data = jax.tree.map(lambda v: jnp.zeros((C, E, *jnp.shape(v)), jnp.result_type(v)), fields)
+        data = jax.tree.map(lambda v: jnp.zeros((C, E, *jnp.shape(v)), jnp.result_type(v)), fields(example))
         frames = jnp.zeros((C, E, *jnp.shape(example["obs"])[1:]), jnp.uint8) if stacked else None
         first = jnp.zeros((C, E), bool) if stacked else None
         return ReplayState(frames=frames, first=first, data=data, pos=jnp.int32(0), full=jnp.bool_(False),
@@ -74,12 +77,11 @@ def make_replay(capacity: int, num_envs: int, batch_size: int, frame_stack: int 
 
     def add(state: ReplayState, transition: dict) -> ReplayState:
         chex.assert_shape(transition["terminated"], (E,))
-        fields = {k: v for k, v in transition.items() if not (stacked and k == "obs")}
         frames, first = state.frames, state.first
         if stacked:
             frames = frames.at[state.pos].set(transition["obs"][:, -1])
             first = first.at[state.pos].set(state.last_done)
-        data = jax.tree.map(lambda d, v: d.at[state.pos].set(v), state.data, fields)
+        data = jax.tree.map(lambda d, v: d.at[state.pos].set(v), state.data, fields(transition))
         nxt = state.pos + 1
         return ReplayState(frames=frames, first=first, data=data,
                            pos=nxt % C, full=state.full | (nxt == C),

@@ -217,6 +217,7 @@ def execute(config: Config, agents: list[dict], out: str | Path | None = None, p
             keys = jax.random.wrap_key_data(_put(np.stack([jax.random.key_data(jax.random.key(a["seed"]))
                                                            for a in padded]), mesh))
             folder = Path(out) / "checkpoint" / f"group-{g:03d}" if out is not None else None
+            state = None  # frees the last group's buffers before this one's are made: one group in memory at a time
             like = _like(jax.eval_shape(init, keys, hparams), mesh)
             restored = checkpoint.load_progress(folder, like) if folder is not None else None
             state, metrics, done = restored if restored else (init(keys, hparams), {}, 0)

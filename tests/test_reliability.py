@@ -10,6 +10,7 @@ import sys
 import time
 from pathlib import Path
 
+import jax
 import numpy as np
 import pytest
 
@@ -73,11 +74,22 @@ def test_same_config_and_seed_give_bit_identical_metrics():
         np.testing.assert_array_equal(a[name], b[name], err_msg=name)
 
 
-def test_chunks_equal_the_chunks_run_by_hand():
+def test_chunks_equal_the_chunks_run_by_hand(monkeypatch):
     config = make_config("cartpole", overrides={**TINY, "total_steps": 96, "num_evals": 2})
     agents = train.agent_grid(config, {"k": [0, 1], "beta": [1.0]}, seeds=1)
+    buffers_alive = []  # replay frame buffers alive as each group is about to be made
+    like = runner._like
+
+    def counting_like(tree, mesh):
+        shape = (1, config.buffer_size // config.num_envs, config.num_envs, 16, 16)
+        buffers_alive.append(sum(x.shape == shape and x.dtype == np.uint8 for x in jax.live_arrays()))
+        return like(tree, mesh)
+
+    monkeypatch.setattr(runner, "_like", counting_like)
     chunked = runner.execute(config, agents, chunk=1)
+    monkeypatch.undo()
     assert chunked["groups"] == 2
+    assert buffers_alive == [0, 0]  # the first group's buffers are freed before the second's exist
     for i, agent in enumerate(agents):
         alone = runner.execute(config, [agent], chunk=1)["metrics"]
         for name, value in alone.items():

@@ -26,12 +26,22 @@ def _raw(tree):
     return jax.tree.map(lambda x: jax.random.key_data(x) if _is_key(x) else x, tree)
 
 
+class WriteFailed(Exception):
+    """A checkpoint could not be written (a full disk, a file size limit); nothing of it is left."""
+
+
 def save(path: str | Path, tree) -> Path:
-    """Write `tree` (any pytree of arrays, typed PRNG keys allowed) to the folder `path`."""
+    """Write `tree` (any pytree of arrays, typed PRNG keys allowed) to the folder `path`.
+    Raises WriteFailed, with the system's reason, when it cannot be written."""
     path = Path(path).resolve()
     checkpointer = ocp.StandardCheckpointer()
-    checkpointer.save(path, _raw(tree), force=True)
-    checkpointer.wait_until_finished()
+    try:
+        checkpointer.save(path, _raw(tree), force=True)
+        checkpointer.wait_until_finished()
+    except (OSError, ValueError) as e:  # orbax reports a failed write as a ValueError with the OS's words
+        for partial in path.parent.glob(f"{path.name}.orbax-checkpoint-tmp*"):  # give the space back
+            shutil.rmtree(partial, ignore_errors=True)
+        raise WriteFailed(f"could not write the checkpoint {path}: {str(e).splitlines()[0]}") from None
     return path
 
 

@@ -54,6 +54,10 @@ class MemoryTooSmall(RunFailed):
     """Not even one agent fits in the device's memory."""
 
 
+class CheckpointFailed(RunFailed):
+    """A checkpoint could not be written; the run stops, keeping the last one that was."""
+
+
 class PlanMismatch(RunFailed):
     """A resumed run's checkpoints were made with groups this machine cannot run."""
 
@@ -84,12 +88,16 @@ def device_memory_bytes() -> int:
     return os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES")
 
 
+def _tree_bytes(tree) -> int:
+    return sum(x.size * x.dtype.itemsize for x in jax.tree.leaves(tree))
+
+
 def agent_bytes(config: Config, trainer) -> int:
     """Estimated device memory of one agent: its TrainState (replay buffer, env states,
     parameters, optimiser state), plus for PPO the rollout it collects in each update."""
     hp = HParams.from_config(config)
     state = jax.eval_shape(trainer.init, jax.random.key(0), hp)
-    total = sum(x.size * x.dtype.itemsize for x in jax.tree.leaves(state))
+    total = _tree_bytes(state)
     if config.algo == "ppo":
         obs = state.obs  # [num_envs, ...]: one step of observations
         total += config.rollout_len * obs.size * obs.dtype.itemsize * 2  # rollout and its shuffled copy
@@ -249,7 +257,13 @@ def execute(config: Config, agents: list[dict], out: str | Path | None = None, p
                 if folder is not None and (done % every == 0 or done == config.num_evals or stop.requested):
                     t_save = time.perf_counter()
                     collected = [_concat_evals(collected)]
-                    checkpoint.save_progress(folder, state, collected[0], done)
+                    try:
+                        checkpoint.save_progress(folder, state, collected[0], done)
+                    except checkpoint.WriteFailed as e:
+                        kept = (f"the last good checkpoint is in {folder}, and --resume {out} continues from it"
+                                if (folder / "progress.json").exists() else "no checkpoint of this group was written")
+                        raise CheckpointFailed(f"{e}; {kept}; free up to {_tree_bytes(state) / 2**30:.2f} GiB there "
+                                               "(one checkpoint of this group) or write elsewhere with --out") from None
                     checkpoint_s += time.perf_counter() - t_save
                 if stop.requested:
                     raise Interrupted(folder, done)

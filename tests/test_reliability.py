@@ -74,6 +74,32 @@ def test_same_config_and_seed_give_bit_identical_metrics():
         np.testing.assert_array_equal(a[name], b[name], err_msg=name)
 
 
+def test_a_checkpoint_that_cannot_be_written_raises_write_failed_and_leaves_nothing(tmp_path):
+    """A file size limit (as a full disk would) makes orbax's write fail: WriteFailed with the OS's reason."""
+    script = ("import sys, jax; from psrl_jax import checkpoint\n"
+              "try: checkpoint.save(sys.argv[1], {'x': jax.random.uniform(jax.random.key(0), (1 << 20,))})\n"
+              "except checkpoint.WriteFailed as e: print(e)")  # 4 MiB of random floats: no compression helps
+    # files of at most 1 MiB; SIGXFSZ ignored, so an oversized write fails with EFBIG instead of killing python
+    limited = ["bash", "-c", 'ulimit -f 1024; trap "" XFSZ; exec "$@"', "limited", sys.executable]
+    child = subprocess.run([*limited, "-c", script, str(tmp_path / "ck")], cwd=ROOT, capture_output=True, text=True,
+                           env={**os.environ, "PYTHONPATH": str(ROOT)}, timeout=300)
+    assert child.stdout.startswith(f"could not write the checkpoint {tmp_path / 'ck'}: "), child.stdout + child.stderr
+    assert "File too large" in child.stdout
+    assert not list(tmp_path.iterdir())  # the partial checkpoint was removed
+
+
+def test_a_failed_checkpoint_stops_the_run_with_one_line(tmp_path, capsys, monkeypatch):
+    def full_disk(folder, *_):
+        raise checkpoint.WriteFailed(f"could not write the checkpoint {folder}/evals-0001: No space left on device")
+
+    monkeypatch.setattr(checkpoint, "save_progress", full_disk)
+    values = {**TINY, "total_steps": 96, "num_evals": 2}
+    code = train.main(["--env", "cartpole", "--no-progress", "--out", str(tmp_path / "r"), *_sets(values)])
+    err = capsys.readouterr().err
+    assert code == 3 and "error: could not write the checkpoint" in err and "No space left on device" in err
+    assert "no checkpoint of this group was written; free up to" in err and "or write elsewhere with --out" in err
+
+
 def test_chunks_equal_the_chunks_run_by_hand(monkeypatch):
     config = make_config("cartpole", overrides={**TINY, "total_steps": 96, "num_evals": 2})
     agents = train.agent_grid(config, {"k": [0, 1], "beta": [1.0]}, seeds=1)

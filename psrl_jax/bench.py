@@ -1,0 +1,136 @@
+"""Benchmarks of the trainer on this machine's accelerator: grid scaling and memory chunks.
+
+    python -m psrl_jax.bench scaling --env cartpole --grid k=0,1,2,4 --grid lr=1e-4,2.5e-4,5e-4,1e-3 --seeds 8
+    python -m psrl_jax.bench chunks --env cartpole --set buffer_size=1000000 --total-steps 20000
+
+`scaling` trains the seeds alone (the config's point), then the whole grid times the seeds, in
+one process, and reports each one's compile and run time and the ratio of run times.
+`chunks` trains enough agents to fill `--memory-factor` times the device's memory (whole
+groups of as many agents as fit), then each group again by hand, and reports whether every
+metric of every agent is bit-identical. Neither writes checkpoints (a chunked run's replay
+buffers would take about as much disk as it needs device memory). `--json FILE` writes the
+figures; the trainer's options --method, --algo, --total-steps, --config and --set apply.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+import time
+
+import jax
+import numpy as np
+
+import envs
+from psrl_jax import runner, sweep, train
+from psrl_jax.config import ConfigError, make_config, parse_overrides
+
+
+def _timed(config, agents) -> dict:
+    """runner.execute without checkpoints -> its figures, with the wall time (compile included)."""
+    t0 = time.perf_counter()
+    result = runner.execute(config, agents)
+    return {"agents": len(agents), "groups": result["groups"], "chunk": result["chunk"],
+            "wall_s": time.perf_counter() - t0, "compile_s": result["compile_s"], "run_s": result["run_s"],
+            "env_steps_per_s": runner.steps_per_second(result), "metrics": result["metrics"]}
+
+
+def scaling(config, grid: dict, seeds: int) -> dict:
+    """The seeds alone against grid x seeds: {"base": figures, "grid": figures, "run_ratio", "wall_ratio"}."""
+    base = _timed(config, train.agent_grid(config, None, seeds))
+    full = _timed(config, train.agent_grid(config, grid, seeds))
+    return {"base": base, "grid": full, "run_ratio": full["run_s"] / base["run_s"],
+            "wall_ratio": full["wall_s"] / base["wall_s"]}
+
+
+def chunks(config, memory_factor: float) -> dict:
+    """Agents sized at `memory_factor` x the device memory, run chunked, then group by group by hand.
+    -> {"per_agent_bytes", "device_bytes", "agents", "memory_factor" (actual), "whole": figures,
+        "by_hand": [figures], "equal": [bool per group]}."""
+    trainer = runner.TRAINERS[config.algo].make_train(config)
+    per_agent, device = runner.agent_bytes(config, trainer), runner.device_memory_bytes()
+    size = runner.plan_chunks(config, trainer, sys.maxsize, None)
+    groups = max(2, math.ceil(memory_factor * device / (per_agent * size)))
+    agents = train.agent_grid(config, None, groups * size)
+    whole = _timed(config, agents)
+    by_hand, equal = [], []
+    for g in range(groups):
+        part = _timed(config, agents[g * size:(g + 1) * size])
+        by_hand.append(part)
+        equal.append(all(np.array_equal(v, whole["metrics"][k][g * size:(g + 1) * size], equal_nan=True)
+                         for k, v in part["metrics"].items()))
+    return {"per_agent_bytes": per_agent, "device_bytes": device, "agents": len(agents),
+            "memory_factor": len(agents) * per_agent / device, "whole": whole, "by_hand": by_hand, "equal": equal}
+
+
+def _line(name: str, f: dict) -> str:
+    return (f"{name}: {f['agents']} agents in {f['groups']} group(s) of {f['chunk']}; wall {f['wall_s']:.1f} s, "
+            f"compile {f['compile_s']:.1f} s, run {f['run_s']:.1f} s, {f['env_steps_per_s']:,.0f} env steps/s summed")
+
+
+def _plain(tree):  # figures for JSON: no metrics arrays
+    if isinstance(tree, dict):
+        return {k: _plain(v) for k, v in tree.items() if k != "metrics"}
+    return [_plain(v) for v in tree] if isinstance(tree, list) else tree
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="python -m psrl_jax.bench", description=__doc__.split("\n")[0])
+    p.add_argument("what", choices=("scaling", "chunks"))
+    p.add_argument("--env", default="cartpole", help=f"one of {', '.join(envs.names())}")
+    p.add_argument("--method", default=None)
+    p.add_argument("--algo", default=None)
+    p.add_argument("--total-steps", type=int, default=None, help="env steps per agent")
+    p.add_argument("--config", default=None, help="YAML config file (default: configs/<env>.yaml)")
+    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="override a config key")
+    p.add_argument("--grid", action="append", default=[], metavar="KEY=V1,V2,...", help="scaling: the grid")
+    p.add_argument("--seeds", type=int, default=8, help="scaling: seeds per grid point")
+    p.add_argument("--memory-factor", type=float, default=2.0, help="chunks: agents' memory / device memory")
+    p.add_argument("--json", default=None, metavar="FILE", help="write the figures here")
+    return p
+
+
+def main(argv=None) -> int:
+    a = build_parser().parse_args(argv)
+    try:
+        if a.env not in envs.REGISTRY:
+            raise ConfigError(f"unknown env {a.env!r}; valid envs: {', '.join(envs.REGISTRY)}")
+        if a.seeds < 1 or a.memory_factor <= 0:
+            raise ConfigError(f"--seeds must be >= 1 and --memory-factor > 0; got {a.seeds}, {a.memory_factor}")
+        overrides = parse_overrides(a.set)
+        overrides.update({k: v for k, v in (("method", a.method), ("algo", a.algo), ("total_steps", a.total_steps))
+                          if v is not None})
+        config = make_config(a.env, a.config, overrides)
+        grid = sweep.check_grid(config, sweep.parse_grid(a.grid)) if a.what == "scaling" else None
+    except ConfigError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    device = jax.devices()[0].device_kind
+    print(f"{a.what} on {device}: {config.env} / {config.method} / {config.algo}, {config.total_steps:,} env steps "
+          "per agent; compiling...", flush=True)
+    if a.what == "scaling":
+        r = scaling(config, grid, a.seeds)
+        print(_line("seeds alone", r["base"]))
+        print(_line("grid x seeds", r["grid"]))
+        print(f"grid / seeds alone: run time x{r['run_ratio']:.2f}, wall time x{r['wall_ratio']:.2f} "
+              f"for x{r['grid']['agents'] / r['base']['agents']:.0f} the agents")
+    else:
+        r = chunks(config, a.memory_factor)
+        print(f"{r['agents']} agents of about {r['per_agent_bytes'] / 2**30:.2f} GiB = {r['memory_factor']:.2f} x the "
+              f"device's {r['device_bytes'] / 2**30:.1f} GiB")
+        print(_line("chunked", r["whole"]))
+        for g, (part, same) in enumerate(zip(r["by_hand"], r["equal"])):
+            print(_line(f"group {g} by hand", part) + ("; metrics equal" if same else "; metrics DIFFER"))
+        print("every agent's metrics equal the chunks run by hand" if all(r["equal"])
+              else "the chunked run differs from the chunks run by hand")
+    if a.json:
+        with open(a.json, "w") as f:
+            json.dump({"what": a.what, "device": device, "env": config.env, "total_steps": config.total_steps,
+                       **_plain(r)}, f, indent=1)
+    return 0 if a.what == "scaling" or all(r["equal"]) else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())

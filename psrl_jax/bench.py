@@ -28,10 +28,10 @@ from psrl_jax import runner, sweep, train
 from psrl_jax.config import ConfigError, make_config, parse_overrides
 
 
-def _timed(config, agents) -> dict:
+def _timed(config, agents, chunk=None) -> dict:
     """runner.execute without checkpoints -> its figures, with the wall time (compile included)."""
     t0 = time.perf_counter()
-    result = runner.execute(config, agents)
+    result = runner.execute(config, agents, chunk=chunk)
     return {"agents": len(agents), "groups": result["groups"], "chunk": result["chunk"],
             "wall_s": time.perf_counter() - t0, "compile_s": result["compile_s"], "run_s": result["run_s"],
             "env_steps_per_s": runner.steps_per_second(result), "metrics": result["metrics"]}
@@ -46,7 +46,8 @@ def scaling(config, grid: dict, seeds: int) -> dict:
 
 
 def chunks(config, memory_factor: float) -> dict:
-    """Agents sized at `memory_factor` x the device memory, run chunked, then group by group by hand.
+    """Agents sized at `memory_factor` x the device memory, run chunked, then group by group by hand
+    (with the group size the chunked run ended with).
     -> {"per_agent_bytes", "device_bytes", "agents", "memory_factor" (actual), "whole": figures,
         "by_hand": [figures], "equal": [bool per group]}."""
     trainer = runner.TRAINERS[config.algo].make_train(config)
@@ -55,9 +56,10 @@ def chunks(config, memory_factor: float) -> dict:
     groups = max(2, math.ceil(memory_factor * device / (per_agent * size)))
     agents = train.agent_grid(config, None, groups * size)
     whole = _timed(config, agents)
+    size = whole["chunk"]  # smaller than planned if XLA needed more memory than the estimate
     by_hand, equal = [], []
-    for g in range(groups):
-        part = _timed(config, agents[g * size:(g + 1) * size])
+    for g in range(whole["groups"]):
+        part = _timed(config, agents[g * size:(g + 1) * size], size)
         by_hand.append(part)
         equal.append(all(np.array_equal(v, whole["metrics"][k][g * size:(g + 1) * size], equal_nan=True)
                          for k, v in part["metrics"].items()))

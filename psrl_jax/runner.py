@@ -18,6 +18,7 @@ from __future__ import annotations
 import json
 import os
 import signal
+import sys
 import time
 from pathlib import Path
 
@@ -180,10 +181,15 @@ def _group_size(config: Config, trainer, num_agents: int, chunk, out) -> int:
                                f"{jax.device_count()} devices; resume it on {size} devices or a divisor of {size}")
         return size
     size = plan_chunks(config, trainer, num_agents, chunk)
-    if plan is not None and jax.process_index() == 0:
+    _write_plan(out, size)
+    return size
+
+
+def _write_plan(out, size: int) -> None:
+    if out is not None and jax.process_index() == 0:
+        plan = Path(out) / "checkpoint" / "plan.json"
         plan.parent.mkdir(parents=True, exist_ok=True)
         plan.write_text(json.dumps({"agents_per_group": size}))
-    return size
 
 
 def execute(config: Config, agents: list[dict], out: str | Path | None = None, progress=None,
@@ -196,10 +202,42 @@ def execute(config: Config, agents: list[dict], out: str | Path | None = None, p
     With `out`, checkpoints go to out/checkpoint/group-NNN/ and a rerun with the same `out`
     resumes from them. progress(i, metrics) is forwarded to the in-scan callback; its method
     `start(group, num_agents, evals_done)` is called, if it has one, before each group.
+    The group size is planned from an estimate; when XLA finds a group too big for the device
+    after all (its compiled program holds more than the state), groups of half the size are
+    tried, as long as no checkpoint has fixed the plan and `chunk` was not given.
     """
     trainer = TRAINERS[config.algo].make_train(config, progress)
-    every = checkpoint_every or config.checkpoint_every
     size = _group_size(config, trainer, len(agents), chunk, out)
+    while True:
+        try:
+            return _execute_groups(config, trainer, agents, size, out, progress, checkpoint_every)
+        except jax.errors.JaxRuntimeError as e:
+            if not _out_of_memory(e):
+                raise
+            smaller = _round_up(max(size // 2, 1), jax.device_count())
+            reason = next((line.strip() for line in str(e).splitlines() if _out_of_memory(line)), "")[:200]
+            checkpointed = out is not None and any(Path(out).glob("checkpoint/group-*/progress.json"))
+            if chunk is not None or checkpointed or smaller >= size:
+                advice = ("give a smaller --chunk" if chunk is not None else
+                          f"its checkpoints fix groups of {size}: resume on a device with more memory" if checkpointed
+                          else "lower buffer_size, num_envs, rollout_len or image_size")
+                raise MemoryTooSmall(f"groups of {size} agents do not fit in the device's memory ({reason}); "
+                                     f"{advice}") from None
+            print(f"groups of {size} agents do not fit in the device's memory; trying groups of {smaller}",
+                  file=sys.stderr, flush=True)
+            size = smaller
+            _write_plan(out, size)
+
+
+def _out_of_memory(error) -> bool:
+    """Whether an XLA error (or a line of one) is an allocation that failed, at compile time (the
+    autotuner's trials too) or at run time."""
+    return "RESOURCE_EXHAUSTED" in str(error) or "Out of memory" in str(error)
+
+
+def _execute_groups(config: Config, trainer, agents: list[dict], size: int, out, progress, checkpoint_every) -> dict:
+    """`execute` with groups of `size` agents."""
+    every = checkpoint_every or config.checkpoint_every
     groups = [agents[i: i + size] for i in range(0, len(agents), size)]
     mesh = agent_mesh()
 

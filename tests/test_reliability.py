@@ -131,6 +131,35 @@ def test_a_non_finite_loss_stops_the_run_naming_the_agent(tmp_path, capsys):
     assert not list((tmp_path / "r" / "checkpoint").glob("group-*"))  # no state was saved, the bad one least
 
 
+# XLA's words when the GPU autotuner's trial of a copy ran out of memory (seen on an H100)
+OOM = ("NOT_FOUND: All configs failed during profiling or were excluded from selection.\n"
+       "EXECUTION FAILED: RESOURCE_EXHAUSTED: Out of memory while trying to allocate 38.16GiB with allocator GPU_0_bfc")
+
+
+def test_groups_that_xla_finds_too_big_are_halved_until_they_fit(tmp_path, monkeypatch, capsys):
+    config = make_config("cartpole", overrides={**TINY, "total_steps": 96, "num_evals": 1})
+    agents = train.agent_grid(config, {"k": [0, 1]}, seeds=2)
+    real = runner._execute_groups
+    tried = []
+
+    def device_fits_one(config, trainer, agents, size, *rest):  # as if XLA needed more than the estimate
+        tried.append(size)
+        if size > 1:
+            raise jax.errors.JaxRuntimeError(OOM)
+        return real(config, trainer, agents, size, *rest)
+
+    monkeypatch.setattr(runner, "_execute_groups", device_fits_one)
+    result = runner.execute(config, agents, tmp_path / "r")
+    assert tried == [4, 2, 1] and result["groups"] == 4 and result["chunk"] == 1
+    assert result["metrics"]["return"].shape == (4, 1)
+    assert json.loads((tmp_path / "r" / "checkpoint" / "plan.json").read_text()) == {"agents_per_group": 1}
+    assert "groups of 4 agents do not fit in the device's memory; trying groups of 2" in capsys.readouterr().err
+    # a --chunk the user gave is not changed: a one-line refusal with XLA's reason
+    with pytest.raises(runner.MemoryTooSmall, match=r"groups of 2 agents do not fit .*RESOURCE_EXHAUSTED: Out of "
+                                                    r"memory .*; give a smaller --chunk"):
+        runner.execute(config, agents, chunk=2)
+
+
 def test_memory_plan_chunks_and_refuses_what_cannot_fit(monkeypatch):
     config = make_config("cartpole", overrides={**TINY, "buffer_size": 4000, "total_steps": 8000})
     trainer = runner.TRAINERS["ddqn"].make_train(config)

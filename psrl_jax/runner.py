@@ -52,7 +52,8 @@ class NonFinite(RunFailed):
 
 
 class MemoryTooSmall(RunFailed):
-    """Not even one agent fits in the device's memory."""
+    """The agents do not fit in the device's memory: not even one, or not in the groups that
+    `chunk` or existing checkpoints fix."""
 
 
 class CheckpointFailed(RunFailed):

@@ -25,16 +25,16 @@ import numpy as np
 
 import envs
 from psrl_jax import runner, sweep, train
-from psrl_jax.config import ConfigError, make_config, parse_overrides
+from psrl_jax.config import ConfigError
 
 
 def _timed(config, agents, chunk=None) -> dict:
-    """runner.execute without checkpoints -> its figures, with the wall time (compile included)."""
+    """train.execute without checkpoints -> its figures, with the wall time (compile included)."""
     t0 = time.perf_counter()
-    result = runner.execute(config, agents, chunk=chunk)
+    result = train.execute(config, agents, progress=False, chunk=chunk)
     return {"agents": len(agents), "groups": result["groups"], "chunk": result["chunk"],
             "wall_s": time.perf_counter() - t0, "compile_s": result["compile_s"], "run_s": result["run_s"],
-            "env_steps_per_s": runner.steps_per_second(result), "metrics": result["metrics"]}
+            "env_steps_per_s": result["env_steps_per_s"], "metrics": result["metrics"]}
 
 
 def scaling(config, grid: dict, seeds: int) -> dict:
@@ -97,14 +97,11 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv=None) -> int:
     a = build_parser().parse_args(argv)
     try:
-        if a.env not in envs.REGISTRY:
-            raise ConfigError(f"unknown env {a.env!r}; valid envs: {', '.join(envs.REGISTRY)}")
+        train.check_env(a.env)
         if a.seeds < 1 or a.memory_factor <= 0:
             raise ConfigError(f"--seeds must be >= 1 and --memory-factor > 0; got {a.seeds}, {a.memory_factor}")
-        overrides = parse_overrides(a.set)
-        overrides.update({k: v for k, v in (("method", a.method), ("algo", a.algo), ("total_steps", a.total_steps))
-                          if v is not None})
-        config = make_config(a.env, a.config, overrides)
+        config = train.config_from_flags(a.env, a.config, a.set, method=a.method, algo=a.algo,
+                                         total_steps=a.total_steps)
         grid = sweep.check_grid(config, sweep.parse_grid(a.grid)) if a.what == "scaling" else None
     except ConfigError as e:
         print(f"error: {e}", file=sys.stderr)

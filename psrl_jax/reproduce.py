@@ -596,9 +596,8 @@ def main(argv=None) -> int:
     a = build_parser().parse_args(argv)
     names = [e.strip() for e in a.envs.split(",") if e.strip()]
     try:
-        unknown = [e for e in names if e not in envs.REGISTRY] or ([] if names else [a.envs])
-        if unknown:
-            raise ConfigError(f"unknown env {unknown[0]!r}; valid envs: {', '.join(envs.REGISTRY)}")
+        for name in names or [a.envs]:
+            train.check_env(name)
         overrides = parse_overrides(a.set)
         if a.total_steps is not None:
             overrides["total_steps"] = a.total_steps

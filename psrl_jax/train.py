@@ -240,22 +240,30 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
+def check_env(name: str) -> None:
+    """ConfigError naming the valid envs unless `name` is one."""
+    if name not in envs.REGISTRY:
+        raise ConfigError(f"unknown env {name!r}; valid envs: {', '.join(envs.REGISTRY)}")
+
+
+def config_from_flags(env: str, config_file, sets: list[str], **flags) -> Config:
+    """The config a command line gives: `config_file` (default configs/<env>.yaml), then its
+    --set KEY=VALUE items, then the config keys of `flags` that were given (not None)."""
+    overrides = parse_overrides(sets)
+    overrides.update({key: value for key, value in flags.items() if value is not None})
+    return make_config(env, config_file, overrides)
+
+
 def config_from_args(a) -> tuple[Config, dict]:
-    if a.env not in envs.REGISTRY:
-        raise ConfigError(f"unknown env {a.env!r}; valid envs: {', '.join(envs.REGISTRY)}")
+    check_env(a.env)
     if a.seeds < 1:
         raise ConfigError(f"--seeds must be >= 1; got {a.seeds}")
     if a.chunk is not None and a.chunk < 1:
         raise ConfigError(f"--chunk must be >= 1; got {a.chunk}")
-    overrides = parse_overrides(a.set)
-    for key, value in (("method", a.method), ("algo", a.algo), ("total_steps", a.total_steps)):
-        if value is not None:
-            overrides[key] = value
     ks = a.k or None
     betas = a.beta or None
-    if ks:
-        overrides["k"] = max(ks)
-    config = make_config(a.env, a.config, overrides)
+    config = config_from_flags(a.env, a.config, a.set, method=a.method, algo=a.algo, total_steps=a.total_steps,
+                               k=max(ks) if ks else None)
     for k in ks or []:
         if not 0 <= k <= config.k_max:
             raise ConfigError(f"k must be in [0, k_max={config.k_max}]; got {k}")

@@ -2,6 +2,8 @@
 episode boundaries and after the buffer wraps, and it samples exactly the transitions that
 are whole (hand-computed set)."""
 
+import functools
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -13,6 +15,7 @@ from psrl_jax.replay import make_replay
 E, L, C, N = 3, 3, 12, 40  # envs, frames per stack, slots per env, vector steps added
 
 
+@functools.cache  # three tests read the same rollouts; none changes them
 def _rollout(pixels: bool):
     """N vector steps of CartPole with random actions -> (transitions stacked [N, E, ...], obs [N + 1, E, ...])."""
     env = envs.make("cartpole", image_size=16, frame_stack=L, pixels=pixels)

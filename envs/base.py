@@ -128,20 +128,38 @@ class GymnaxEnv(Env):
 
 @struct.dataclass
 class PixelState:
-    """State of a `PixelEnv`: the wrapped env's state and the frame stack uint8[L, H, W]."""
+    """State of a `PixelEnv`: the wrapped env's state and the last L frames as a ring.
+
+    ring uint8[L, H, W] holds the newest frame in slot `head` (int32[]) and older ones behind
+    it; `age` (int32[], at most L - 1) counts the frames of this episode before the newest, so
+    slots older than the episode show its first frame instead (`ordered_stack`).
+    """
 
     env_state: Any
-    frames: jax.Array
+    ring: jax.Array
+    head: jax.Array
+    age: jax.Array
+
+
+def ordered_stack(state: PixelState) -> jax.Array:
+    """The observation of a ring: uint8[L, H, W], oldest first, newest last."""
+    L = state.ring.shape[0]
+    back = jnp.minimum(jnp.arange(L - 1, -1, -1), state.age)  # how many frames back slot j shows
+    return state.ring[(state.head - back) % L]
 
 
 def push_frame(frames: jax.Array, frame: jax.Array, reset: jax.Array) -> jax.Array:
-    """Shift a frame stack by one: uint8[L, H, W], uint8[H, W], bool[] -> uint8[L, H, W].
+    """Shift an ordered stack by one: uint8[L, H, W], uint8[H, W], bool[] -> uint8[L, H, W].
 
-    The newest frame goes last; on `reset` every slot takes the new frame, so an episode
-    never sees frames of the one before.
+    The newest frame goes last; on `reset` every slot takes the new frame.
     """
     older = jnp.where(reset, frame[None], frames[1:])
     return jnp.concatenate([older, frame[None]], axis=0)
+
+
+def shifts_stack() -> bool:
+    """Whether `PixelEnv.step` shifts the stack (on the CPU) instead of writing the ring in place."""
+    return jax.default_backend() == "cpu"
 
 
 class PixelEnv:
@@ -178,14 +196,26 @@ class PixelEnv:
         """-> (obs uint8[L, H, W], state); the stack holds L copies of the first frame."""
         _, env_state = self.env.reset(key, params)
         frame = self.render(env_state)
-        frames = jnp.broadcast_to(frame, (self.frame_stack, *frame.shape))
-        return frames, PixelState(env_state, frames)
+        ring = jnp.broadcast_to(frame, (self.frame_stack, *frame.shape))
+        last = jnp.int32(self.frame_stack - 1)
+        return ring, PixelState(env_state, ring, last, last)
 
     def step(self, key: chex.PRNGKey, state: PixelState, action, params=None):
-        """As `Env.step`, with obs uint8[L, H, W]."""
+        """As `Env.step`, with obs uint8[L, H, W]; after an auto-reset every slot shows the new
+        episode's first frame, so an episode never sees frames of the one before."""
         _, env_state, reward, terminated, truncated, info = self.env.step(
             key, state.env_state, action, params
         )
-        frame = self.render(env_state)
-        frames = push_frame(state.frames, frame, jnp.logical_or(terminated, truncated))
-        return frames, PixelState(env_state, frames), reward, terminated, truncated, info
+        frame, done, last = self.render(env_state), jnp.logical_or(terminated, truncated), self.frame_stack - 1
+        if shifts_stack():
+            # Shifting the ordered stack (head = age = L - 1 for good) is faster on the CPU; the
+            # ring's one-frame write in place was 3 to 4.5 times faster on an H200 (BENCHMARKS.md).
+            # A ring from another backend (a resumed checkpoint) is put in order first.
+            ordered = jnp.logical_and(state.head == last, state.age == last)
+            frames = push_frame(jnp.where(ordered, state.ring, ordered_stack(state)), frame, done)
+            newest = jnp.full_like(state.head, last)
+            return frames, PixelState(env_state, frames, newest, newest), reward, terminated, truncated, info
+        head = (state.head + 1) % self.frame_stack
+        ring = jax.lax.dynamic_update_slice(state.ring, frame[None], (head, 0, 0))
+        state = PixelState(env_state, ring, head, jnp.where(done, 0, jnp.minimum(state.age + 1, last)))
+        return ordered_stack(state), state, reward, terminated, truncated, info

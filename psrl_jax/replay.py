@@ -4,7 +4,7 @@ A frame stack uint8[L, H, W] shares L - 1 frames with the stack before it, so st
 costs L times the memory of storing frames (for 50k transitions of 4 x 64 x 64: 800 MB against
 200 MB per agent). Here each transition keeps only its observation's newest frame and a flag
 `first` (the observation began an episode, so all its slots hold that frame, as
-`envs.base.push_frame` makes them); `sample` rebuilds the stacks of o_t and o_{t+1} from frames
+`envs.base.PixelEnv` makes them); `sample` rebuilds the stacks of o_t and o_{t+1} from frames
 t - L + 1 .. t + 1, repeating an episode's first frame where a stack reaches back before it.
 
 Pure functions over a NamedTuple state, in the style of flashbax: `make_replay(...)` returns

@@ -166,3 +166,28 @@ def test_frame_stack_shifts_and_refills_on_reset():
     first = env.render(state.env_state)
     assert all(np.array_equal(obs[i], first) for i in range(3))
     np.testing.assert_array_equal(env.true_state(state), env.env.true_state(state.env_state))
+
+
+@pytest.mark.parametrize("modes", ["shift", "ring", "ring-then-shift"])
+def test_frame_stack_over_many_episodes_equals_a_shifted_stack_by_hand(modes, monkeypatch):
+    # 60 random steps of CartPole end several episodes and wrap the ring many times; each
+    # observation must be the last L rendered frames, refilled with the first at every reset,
+    # whether the stack is shifted (CPU), written as a ring (GPU), or a ring's state is carried
+    # on by the shifting step (a checkpoint resumed on another backend).
+    env, L = envs.make("cartpole", image_size=16, frame_stack=3), 3
+    obs, state = env.reset(jax.random.key(0))
+    steps = {}
+    for mode in ("shift", "ring"):  # compiled now: `shifts_stack` is read when step is traced
+        monkeypatch.setattr(envs.base, "shifts_stack", lambda m=mode: m == "shift")
+        steps[mode] = jax.jit(env.step).lower(jax.random.key(0), state, jnp.int32(0)).compile()
+    stack = [np.asarray(obs[-1])] * L
+    ends = 0
+    for t, key in enumerate(jax.random.split(jax.random.key(1), 60)):
+        mode = modes if modes != "ring-then-shift" else ("ring" if t < 30 else "shift")
+        k_act, k_step = jax.random.split(key)
+        obs, state, _, terminated, truncated, _ = steps[mode](k_step, state, jax.random.randint(k_act, (), 0, 2))
+        frame = np.asarray(env.render(state.env_state))
+        stack = [frame] * L if terminated | truncated else stack[1:] + [frame]
+        ends += bool(terminated | truncated)
+        np.testing.assert_array_equal(obs, np.stack(stack), err_msg=f"step {t}")
+    assert ends >= 2

@@ -123,9 +123,11 @@ def make_train(config: Config, progress=None):
         ts = TrainState(params=params, target_params=params, opt_state=optimizer(hp).init(params),
                         env_state=env_state, obs=obs, buffer=buffer.init(example), key=key,
                         env_steps=jnp.int32(0), updates=jnp.int32(0), episode_return=jnp.zeros(E))
-        # Fill the buffer with random actions (epsilon = 1) before learning starts.
-        ts, _ = jax.lax.scan(lambda t, _: env_step(t, hp, 1.0, phase(hp, t.env_steps)), ts, None, sizes["prefill_iters"])
         return ts
+
+    def prefill(ts: TrainState, hp):
+        """Fill the buffer with random actions (epsilon = 1) before learning starts."""
+        return jax.lax.scan(lambda t, _: env_step(t, hp, 1.0, phase(hp, t.env_steps)), ts, None, sizes["prefill_iters"])[0]
 
     def policy(params, hp, env_steps):
         ph = phase(hp, env_steps)
@@ -137,4 +139,4 @@ def make_train(config: Config, progress=None):
         return greedy
 
     episodes = make_evaluate(env, config.eval_envs, scale, method.bottleneck)
-    return make_loop(init, update, sizes["updates_per_eval"], policy, episodes, config.num_evals, progress)
+    return make_loop(init, update, sizes["updates_per_eval"], policy, episodes, config.num_evals, progress, prefill)

@@ -11,7 +11,11 @@ import jax.numpy as jnp
 class Trainer(NamedTuple):
     """One agent's training as pure functions; `vmap` any of them over agents.
 
-    init(key, hparams) -> TrainState
+    fresh(key, hparams) -> TrainState before any env step; prefill(state, hparams) -> TrainState
+        after the steps taken before learning starts (DDQN fills its replay buffer; PPO takes none).
+    init(key, hparams) = prefill(fresh(key, hparams), hparams). The runner compiles the two
+        separately: with the fresh buffer an argument, XLA keeps its layout, where one `init`
+        program on the GPU chose an agent-minor buffer and a transposed copy of it (twice the memory).
     run(state, hparams, start, count) -> (state, metrics): evaluations start .. start + count - 1
         (`count` static, `start` may be traced), every metric with a leading [count] axis.
     policy(params, hparams, env_steps) -> act(obs [B, ...], s f32[B, n]) -> (env action [B, ...],
@@ -22,21 +26,26 @@ class Trainer(NamedTuple):
     what checkpointing between calls relies on.
     """
 
-    init: Callable
+    fresh: Callable
+    prefill: Callable
     run: Callable
     num_evals: int
     updates_per_eval: int
     policy: Callable
+
+    def init(self, key, hparams):
+        return self.prefill(self.fresh(key, hparams), hparams)
 
     def __call__(self, key, hparams):
         return self.run(self.init(key, hparams), hparams, 0, self.num_evals)
 
 
 def make_loop(init: Callable, update: Callable, updates_per_eval: int, policy: Callable, episodes: Callable,
-              num_evals: int, progress: Callable | None = None) -> Trainer:
+              num_evals: int, progress: Callable | None = None, prefill: Callable | None = None) -> Trainer:
     """Build the Trainer from an algorithm's pieces.
 
-    init(key, hparams) -> TrainState; update(state, hparams) -> (state, metrics of f32[]), with
+    init(key, hparams) -> TrainState (Trainer.fresh); prefill as Trainer.prefill (default: none);
+    update(state, hparams) -> (state, metrics of f32[]), with
     "ret_sum" and "ended" (returns and count of the training episodes that ended);
     policy as Trainer.policy; episodes(act, key) -> metrics (evaluate.make_evaluate). Between evaluations `updates_per_eval` updates
     run in a `lax.scan`; their metrics are averaged and "train_return" is the mean return of
@@ -66,4 +75,4 @@ def make_loop(init: Callable, update: Callable, updates_per_eval: int, policy: C
 
         return jax.lax.scan(body, state, start + jnp.arange(count))
 
-    return Trainer(init_state, run, num_evals, updates_per_eval, policy)
+    return Trainer(init_state, prefill or (lambda state, hparams: state), run, num_evals, updates_per_eval, policy)

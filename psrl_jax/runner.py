@@ -245,7 +245,11 @@ def _execute_groups(config: Config, trainer, agents: list[dict], size: int, out,
     def sharded(fn, in_specs):  # every device runs `fn` on its own agents (no collectives, so no VMA checks)
         return jax.shard_map(fn, mesh=mesh, in_specs=in_specs, out_specs=P("agents"), check_vma=False)
 
-    init = jax.jit(sharded(jax.vmap(trainer.init), (P("agents"), P("agents"))))
+    fresh = jax.jit(sharded(jax.vmap(trainer.fresh), (P("agents"), P("agents"))))
+    prefill = jax.jit(sharded(jax.vmap(trainer.prefill), (P("agents"), P("agents"))), donate_argnums=0)
+
+    def init(keys, hparams):  # two programs: see Trainer
+        return prefill(fresh(keys, hparams), hparams)
     segment = jax.vmap(lambda state, hp, start: trainer.run(state, hp, start, 1), in_axes=(0, 0, None))
     run = jax.jit(sharded(segment, (P("agents"), P("agents"), P())), donate_argnums=0)
     compiled = None

@@ -15,6 +15,7 @@ max_grad_norm: 0.5
 reward_scale: 1.0
 conv: [[32, 8, 4], [64, 4, 2], [64, 3, 1]]
 hidden: 256
+cnn_dtype: bfloat16   # as in the CartPole and Pendulum configs, whose runs learned with it
 state_scale: [1.0, 1.5, 0.1, 1.5]   # x, x_dot, theta, theta_dot
 rollout_len: 32
 epochs: 4

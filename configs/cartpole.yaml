@@ -1,9 +1,9 @@
 # CartPole-v1 from pixels with DDQN (the paper's algorithm for few discrete actions).
-# Not yet verified on the GPU: budgets and hyperparameters are a first guess.
+# Measured on an H100 (RESULTS.md): PSRL-0 390.8 +- 126.7, ADQN 448.2, true state 500 at 1M env steps.
 algo: ddqn
 image_size: 64
 frame_stack: 4
-total_steps: 300000
+total_steps: 1000000   # 300k was too short (281.8 +- 201.0)
 num_envs: 32
 num_evals: 20
 eval_envs: 16
@@ -14,6 +14,7 @@ gamma: 0.99
 max_grad_norm: 10.0
 conv: [[32, 8, 4], [64, 4, 2], [64, 3, 1]]
 hidden: 256
+cnn_dtype: bfloat16   # the CNN on tensor cores; float32 parameters and heads (BENCHMARKS.md)
 state_scale: [1.0, 1.5, 0.1, 1.5]   # x, x_dot, theta, theta_dot: g predicts s / state_scale
 buffer_size: 50000
 batch_size: 128

@@ -14,6 +14,7 @@ gamma: 0.99
 max_grad_norm: 10.0
 conv: [[32, 8, 4], [64, 4, 2], [64, 3, 1]]
 hidden: 256
+cnn_dtype: bfloat16   # as in the CartPole and Pendulum configs, whose runs learned with it
 state_scale: [0.5, 0.035]   # position, velocity: g predicts s / state_scale
 buffer_size: 50000
 batch_size: 128

@@ -60,8 +60,8 @@ class Config:
     hidden: int = _field(256, low=1, doc="width of the encoder's dense layer and of the heads")
     cnn_dtype: str = _field("float32", choices=("float32", "bfloat16"),
                             doc="compute dtype of the CNN encoder (parameters and heads stay float32)")
-    conv_impl: str = _field("auto", choices=("auto", "im2col", "xla"),
-                            doc="convolutions as slices + one matmul (im2col) or XLA's; auto: im2col on the CPU")
+    conv_impl: str = _field("im2col", choices=("im2col", "xla"),
+                            doc="convolutions as slices + one matmul (im2col) or XLA's convolution")
     state_scale: tuple = _field((), doc="per-dimension scale of s: g predicts s / state_scale (default 1)")
     # DDQN
     buffer_size: int = _field(50_000, low=1, doc="replay capacity in transitions, per agent")

@@ -53,7 +53,9 @@ class Conv(nn.Module):
     features: int
     kernel_size: int
     stride: int
-    impl: str = "auto"  # "im2col", "xla", or "auto": im2col on the CPU backend, XLA's convolution elsewhere
+    # "im2col" or "xla". Under vmap over agents' weights XLA's convolution becomes a grouped
+    # one, im2col a batched matmul: 1.7x faster for 8 DDQN agents on an H100 (BENCHMARKS.md).
+    impl: str = "im2col"
     dtype: str = "float32"  # compute dtype; the parameters stay float32
 
     @nn.compact
@@ -62,7 +64,7 @@ class Conv(nn.Module):
                             (self.kernel_size, self.kernel_size, x.shape[-1], self.features))
         bias = self.param("bias", nn.initializers.zeros, (self.features,))
         x, kernel, bias = (v.astype(self.dtype) for v in (x, kernel, bias))
-        if self.impl == "im2col" or (self.impl == "auto" and jax.default_backend() == "cpu"):
+        if self.impl == "im2col":
             y = im2col_conv(x, kernel, self.stride)
         else:
             y = jax.lax.conv_general_dilated(x, kernel, (self.stride,) * 2, "VALID",
@@ -80,7 +82,7 @@ class Encoder(nn.Module):
     conv: Sequence[tuple[int, int, int]]
     hidden: int
     dtype: str = "float32"
-    conv_impl: str = "auto"
+    conv_impl: str = "im2col"
 
     @nn.compact
     def __call__(self, frames):
@@ -103,7 +105,7 @@ class Torso(nn.Module):
     hidden: int
     state_scale: Sequence[float]
     cnn_dtype: str = "float32"
-    conv_impl: str = "auto"
+    conv_impl: str = "im2col"
 
     @classmethod
     def from_config(cls, config, method: Method, state_size: int) -> "Torso":

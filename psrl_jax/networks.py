@@ -54,7 +54,7 @@ class Conv(nn.Module):
     kernel_size: int
     stride: int
     # "im2col" or "xla". Under vmap over agents' weights XLA's convolution becomes a grouped
-    # one, im2col a batched matmul: 1.7x faster for 8 DDQN agents on an H100 (BENCHMARKS.md).
+    # one, im2col a batched matmul: 1.7x faster for 8 DDQN agents on an H200 (BENCHMARKS.md).
     impl: str = "im2col"
     dtype: str = "float32"  # compute dtype; the parameters stay float32
 

@@ -210,9 +210,9 @@ class PixelEnv:
         if shifts_stack():
             # Shifting the ordered stack (head = age = L - 1 for good) is faster on the CPU; the
             # ring's one-frame write in place was 3 to 4.5 times faster on an H200 (BENCHMARKS.md).
-            # A ring from another backend (a resumed checkpoint) is put in order first.
-            ordered = jnp.logical_and(state.head == last, state.age == last)
-            frames = push_frame(jnp.where(ordered, state.ring, ordered_stack(state)), frame, done)
+            # ordered_stack is the ring itself here, and puts a ring from another backend (a
+            # resumed checkpoint) in order.
+            frames = push_frame(ordered_stack(state), frame, done)
             newest = jnp.full_like(state.head, last)
             return frames, PixelState(env_state, frames, newest, newest), reward, terminated, truncated, info
         head = (state.head + 1) % self.frame_stack

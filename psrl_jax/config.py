@@ -51,6 +51,8 @@ class Config:
     k_max: int = _field(4, low=0, doc="width of the latent head; K is masked to its first k")
     beta: float = _field(1.0, low=0.0, doc="weight of the supervised loss on g")
     lr: float = _field(2.5e-4, low=0.0, doc="Adam learning rate", high=1.0)
+    lr_decay: float = _field(0.0, low=0.0, high=1.0,
+                             doc="the learning rate falls linearly by this fraction of lr over training (1: to 0)")
     gamma: float = _field(0.99, low=0.0, high=1.0, doc="discount")
     max_grad_norm: float = _field(10.0, low=0.0, doc="global-norm gradient clipping")
     reward_scale: float = _field(1.0, low=0.0, doc="rewards are multiplied by this for learning")
@@ -95,6 +97,7 @@ class HParams:
     k: jnp.ndarray  # int32
     beta: jnp.ndarray
     lr: jnp.ndarray
+    lr_decay: jnp.ndarray
     gamma: jnp.ndarray
     eps_end: jnp.ndarray
     eps_decay_steps: jnp.ndarray
@@ -109,6 +112,11 @@ class HParams:
             values["beta"] = 0.0
         dtype = {"k": jnp.int32}
         return cls(**{n: jnp.asarray(v, dtype.get(n, jnp.float32)) for n, v in values.items()})
+
+    def learning_rate(self, progress: jnp.ndarray) -> jnp.ndarray:
+        """Adam's step size at `progress` (env steps / total_steps, float[]): lr, decayed linearly
+        by lr_decay (a late-training collapse of DDQN on CartPole is what it is for)."""
+        return self.lr * (1.0 - self.lr_decay * jnp.clip(progress, 0.0, 1.0))
 
 
 def _suggest(key: str) -> str:

@@ -48,8 +48,9 @@ def make_train(config: Config, progress=None):
     sizes = budget(config)
     buffer = make_replay(config.buffer_size, E, config.batch_size, config.frame_stack if method.pixels else None)
 
-    def optimizer(hp):
-        return optax.chain(optax.clip_by_global_norm(config.max_grad_norm), optax.adam(hp.lr))
+    def optimizer(hp, env_steps):
+        lr = hp.learning_rate(env_steps / config.total_steps)
+        return optax.chain(optax.clip_by_global_norm(config.max_grad_norm), optax.adam(lr))
 
     def phase(hp, env_steps) -> methods.Phase:
         return methods.phase(method, hp.pretrain_frac, env_steps / config.total_steps)
@@ -106,7 +107,7 @@ def make_train(config: Config, progress=None):
         batch = buffer.sample(ts.buffer, k_sample)
         y = targets(ts, batch.first, batch.second, hp, ph)
         grads, aux = jax.grad(loss_fn, has_aux=True)(ts.params, batch.first, y, hp, ph)
-        updates, opt_state = optimizer(hp).update(grads, ts.opt_state, ts.params)
+        updates, opt_state = optimizer(hp, ts.env_steps).update(grads, ts.opt_state, ts.params)
         params = keep_frozen(optax.apply_updates(ts.params, updates), ts.params, ph.freeze_torso, ph.freeze_heads)
         copy = (ts.updates + 1) % sizes["target_period"] == 0
         target = jax.tree.map(lambda p, t: jnp.where(copy, p, t), params, ts.target_params)
@@ -120,7 +121,7 @@ def make_train(config: Config, progress=None):
         params = net.init(k_net, obs[:1], hp.k, jax.vmap(env.true_state)(env_state)[:1])
         example = {"obs": obs[0], "action": jnp.int32(0), "reward": jnp.float32(0), "terminated": jnp.bool_(False),
                    "truncated": jnp.bool_(False), "state": jnp.zeros(env.state_size, jnp.float32)}
-        ts = TrainState(params=params, target_params=params, opt_state=optimizer(hp).init(params),
+        ts = TrainState(params=params, target_params=params, opt_state=optimizer(hp, 0).init(params),
                         env_state=env_state, obs=obs, buffer=buffer.init(example), key=key,
                         env_steps=jnp.int32(0), updates=jnp.int32(0), episode_return=jnp.zeros(E))
         return ts

@@ -51,8 +51,9 @@ def make_train(config: Config, progress=None):
     def to_env(action):
         return action if discrete else jnp.clip(action, -1.0, 1.0) * space.high
 
-    def optimizer(hp):
-        return optax.chain(optax.clip_by_global_norm(config.max_grad_norm), optax.adam(hp.lr, eps=1e-5))
+    def optimizer(hp, env_steps):
+        lr = hp.learning_rate(env_steps / config.total_steps)
+        return optax.chain(optax.clip_by_global_norm(config.max_grad_norm), optax.adam(lr, eps=1e-5))
 
     def phase(hp, env_steps) -> methods.Phase:
         return methods.phase(method, hp.pretrain_frac, env_steps / config.total_steps)
@@ -94,7 +95,7 @@ def make_train(config: Config, progress=None):
                               hp.gamma, config.gae_lambda)
         data = {k: traj[k].reshape(batch_size, *traj[k].shape[2:]) for k in ("obs", "action", "logp", "value", "state")}
         data.update(advantage=adv.reshape(-1), **{"return": ret.reshape(-1)})
-        tx = optimizer(hp)
+        tx = optimizer(hp, ts.env_steps)
 
         def minibatch(carry, mb):
             params, opt_state = carry
@@ -120,7 +121,7 @@ def make_train(config: Config, progress=None):
         k_env, k_net, key = jax.random.split(key, 3)
         obs, env_state = jax.vmap(env.reset)(jax.random.split(k_env, E))
         params = net.init(k_net, obs[:1], hp.k, jax.vmap(env.true_state)(env_state)[:1])
-        return TrainState(params=params, target_params=None, opt_state=optimizer(hp).init(params),
+        return TrainState(params=params, target_params=None, opt_state=optimizer(hp, 0).init(params),
                           env_state=env_state, obs=obs, buffer=None, key=key, env_steps=jnp.int32(0),
                           updates=jnp.int32(0), episode_return=jnp.zeros(E))
 

@@ -97,3 +97,21 @@ def test_bad_input_exits_with_a_one_line_error(args, message, capsys):
     err = capsys.readouterr().err.strip()
     assert err.startswith("error: ") and len(err.splitlines()) == 1
     assert re.search(message, err)
+
+
+def test_lr_decay_scales_adams_first_step_by_hand():
+    """Adam's first step moves each parameter by lr_t * g / (|g| + eps), so the largest move is
+    lr_t = lr * (1 - lr_decay * env_steps / total_steps) at the step it is taken."""
+    from psrl_jax import ddqn
+    from psrl_jax.config import HParams
+
+    # 8 envs, 16 steps of prefill, then one update (at 24 env steps) before the only evaluation.
+    config = make_config("cartpole", overrides={**TINY_DDQN, "num_envs": 8, "num_evals": 1, "total_steps": 31,
+                                                "lr": 1e-3, "lr_decay": 0.5})
+    trainer = ddqn.make_train(config)
+    assert trainer.updates_per_eval == 1
+    hp = HParams.from_config(config)
+    before = trainer.init(jax.random.PRNGKey(0), hp)
+    after, _ = trainer.run(before, hp, 0, 1)
+    step = max(float(np.max(np.abs(a - b))) for a, b in zip(jax.tree.leaves(after.params), jax.tree.leaves(before.params)))
+    np.testing.assert_allclose(step, 1e-3 * (1 - 0.5 * 24 / 31), rtol=1e-3)

@@ -19,11 +19,22 @@ import orbax.checkpoint as ocp
 
 
 def _is_key(x) -> bool:
-    return isinstance(x, jax.Array) and jax.dtypes.issubdtype(x.dtype, jax.dtypes.prng_key)
+    """A typed PRNG key array, or the shape of one (jax.ShapeDtypeStruct)."""
+    return isinstance(x, (jax.Array, jax.ShapeDtypeStruct)) and jax.dtypes.issubdtype(x.dtype, jax.dtypes.prng_key)
 
 
 def _raw(tree):
-    return jax.tree.map(lambda x: jax.random.key_data(x) if _is_key(x) else x, tree)
+    """Typed keys -> their uint32 data (shapes of keys -> shapes of the data, sharded alike)."""
+
+    def raw(x):
+        if not _is_key(x):
+            return x
+        if isinstance(x, jax.Array):
+            return jax.random.key_data(x)
+        data = jax.eval_shape(jax.random.key_data, x)
+        return jax.ShapeDtypeStruct(data.shape, data.dtype, sharding=x.sharding)
+
+    return jax.tree.map(raw, tree)
 
 
 class WriteFailed(Exception):
@@ -65,8 +76,11 @@ def restore(path: str | Path, like=None):
         raise Incompatible(f"cannot resume from {path}, written by another version of psrl-jax? {what}; "
                            "start the run again (without --resume) or resume it with the version that "
                            "wrote it") from None
-    return jax.tree.map(lambda r, x: jax.random.wrap_key_data(r, impl=jax.random.key_impl(x)) if _is_key(x) else r,
-                        raw, like)
+    def typed(r, x):  # a shape of keys says no impl: ours are the default one's (jax.random.key)
+        impl = jax.random.key_impl(x) if isinstance(x, jax.Array) else None
+        return jax.random.wrap_key_data(r, impl=impl) if _is_key(x) else r
+
+    return jax.tree.map(typed, raw, like)
 
 
 def restore_part(path: str | Path, name: str):

@@ -32,6 +32,7 @@ import argparse
 import csv
 import json
 import sys
+import threading
 import time
 from collections import defaultdict
 from pathlib import Path
@@ -121,11 +122,33 @@ def save_timing(out: Path, timing: dict) -> None:
     (out / "timing.json").write_text(json.dumps(timing, indent=1))
 
 
-def run_cell(cell: Cell, folder: Path, agents: list[dict], progress: bool) -> dict:
-    """Train one cell, or resume it from its checkpoints, and write its run folder. -> train.execute's result."""
+class CompileAhead:
+    """train.prepare of a cell in a daemon thread, so that it compiles while the cell before it
+    trains (and an interrupt does not wait for it). programs() -> runner.Programs, or None if
+    compiling failed: execute then compiles again and reports the error itself."""
+
+    def __init__(self, cell: Cell, folder: Path, agents: list[dict], progress: bool):
+        self._programs = None
+        self._thread = threading.Thread(target=self._compile, args=(cell, folder, agents, progress), daemon=True)
+        self._thread.start()
+
+    def _compile(self, cell, folder, agents, progress):
+        try:
+            self._programs = train.prepare(cell.config, agents, folder, progress)
+        except Exception:  # noqa: BLE001 - any failure is met again, and reported, by execute
+            self._programs = None
+
+    def programs(self):
+        self._thread.join()
+        return self._programs
+
+
+def run_cell(cell: Cell, folder: Path, agents: list[dict], progress: bool, programs=None) -> dict:
+    """Train one cell, or resume it from its checkpoints, and write its run folder; programs: its
+    train.prepare, compiled earlier. -> train.execute's result."""
     if not (folder / "run.json").is_file():
         train.write_spec(folder, cell.config, agents, None)
-    result = train.execute(cell.config, agents, folder, progress, None)
+    result = train.execute(cell.config, agents, folder, progress, None, programs)
     summary = train.summarise(result)
     train.print_summary(cell.config, result, summary)
     train.write_outputs(folder, cell.config, result, summary)
@@ -146,7 +169,7 @@ def probe_env(env_dir: Path) -> None:
 def run(env_names: list[str], seeds: int, out: str | Path, overrides: dict | None = None,
         progress: bool = True) -> dict:
     """Train every cell of every env (skipping finished ones), then probe each env's psrl cell
-    (once). -> the timing, also in out/timing.json. Every cell is planned and its folder
+    (once); each cell after the first compiles while the one before it trains. -> the timing, also in out/timing.json. Every cell is planned and its folder
     checked before anything compiles (ConfigError). A cell that fails (non-finite values, too
     little memory) is recorded as failed and the others go on; runner.Interrupted stops the
     run, and a rerun continues it."""
@@ -160,6 +183,10 @@ def run(env_names: list[str], seeds: int, out: str | Path, overrides: dict | Non
             check_folder(out / env / cell.name, cell.config, agents)
     timing = load_timing(out)
     total, n = sum(map(len, plans.values())), 0
+    todo = [(out / env / cell.name, cell, agents) for env, cells in plans.items() for cell, agents in cells
+            if not (out / env / cell.name / "summary.json").is_file()]
+    following = {a[0]: b for a, b in zip(todo, todo[1:])}  # folder -> the next cell to train
+    ahead = {}  # folder -> its CompileAhead
     for env, cells in plans.items():
         entry = timing["envs"].setdefault(env, {"cells": {}})
         for cell, agents in cells:
@@ -174,10 +201,14 @@ def run(env_names: list[str], seeds: int, out: str | Path, overrides: dict | Non
             previous = entry["cells"].get(cell.name, {})  # an interrupted call's time counts too
             t0 = time.perf_counter() - (previous.get("wall_s", 0.0) if previous.get("status") == "interrupted" else 0.0)
             record = {"status": "interrupted", "agents": len(agents)}  # unless it ends otherwise
+            programs = ahead.pop(folder).programs() if folder in ahead else None
+            if folder in following:
+                after, after_cell, after_agents = following[folder]
+                ahead[after] = CompileAhead(after_cell, after, after_agents, progress)
             try:
-                result = run_cell(cell, folder, agents, progress)
+                result = run_cell(cell, folder, agents, progress, programs)
                 record.update({"status": "resumed" if resumed else "trained",
-                               **{k: result[k] for k in ("compile_s", "run_s", "checkpoint_s")}})
+                               **{k: result[k] for k in ("compile_s", "compiled_ahead", "run_s", "checkpoint_s")}})
             except runner.RunFailed as e:
                 record.update(status="failed", error=str(e))
                 print(f"\nerror: {env} / {cell.name}: {e}; going on with the next cell", file=sys.stderr)
@@ -556,11 +587,12 @@ def report(data: dict[str, dict], table: list[dict], timing: dict) -> str:
             text.append("")
     text.append("## Table 1\n\n" + (table1_markdown(table) if table else "Not run.\n"))
     text.append("## Timing\n\nWall time of each cell (the invocations that trained it), compile and training "
-                "time from its summary.\n\n| env | cell | status | agents | compile s | run s | wall s |\n"
+                "time from its summary; a compile marked ahead ran while the cell before it trained.\n\n| env | cell | status | agents | compile s | run s | wall s |\n"
                 "| --- | --- | --- | --- | --- | --- | --- |")
     for env, entry in timing["envs"].items():
         for cell, t in entry["cells"].items():
-            text.append(f"| {env} | {cell} | {t['status']} | {t['agents']} | {t.get('compile_s', float('nan')):.1f} | "
+            text.append(f"| {env} | {cell} | {t['status']} | {t['agents']} | {t.get('compile_s', float('nan')):.1f}"
+                        f"{' (ahead)' if t.get('compiled_ahead') else ''} | "
                         f"{t.get('run_s', float('nan')):.1f} | {t['wall_s']:.1f} |")
         text.append(f"| {env} | probe | | | | | {entry.get('probe_s', 0.0):.1f} |")
         text.append(f"| **{env}** | **all** | | | | | **{entry['wall_s']:.1f}** |")

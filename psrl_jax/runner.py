@@ -21,6 +21,7 @@ import signal
 import sys
 import time
 from pathlib import Path
+from typing import Any, NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -172,8 +173,9 @@ def agent_hparams(config: Config, agent: dict) -> HParams:
 
 
 def _group_size(config: Config, trainer, num_agents: int, chunk, out) -> int:
-    """The agents per group: planned on the first run and kept in out/checkpoint/plan.json, so
-    that a resume (perhaps on a device with other memory) finds the groups its checkpoints hold."""
+    """The agents per group: planned on the first run and kept in out/checkpoint/plan.json (by
+    `execute`), so that a resume (perhaps on a device with other memory) finds the groups its
+    checkpoints hold."""
     plan = Path(out) / "checkpoint" / "plan.json" if out is not None else None
     if plan is not None and plan.is_file():
         size = json.loads(plan.read_text())["agents_per_group"]
@@ -181,9 +183,7 @@ def _group_size(config: Config, trainer, num_agents: int, chunk, out) -> int:
             raise PlanMismatch(f"{out} was checkpointed in groups of {size} agents, which do not split over "
                                f"{jax.device_count()} devices; resume it on {size} devices or a divisor of {size}")
         return size
-    size = plan_chunks(config, trainer, num_agents, chunk)
-    _write_plan(out, size)
-    return size
+    return plan_chunks(config, trainer, num_agents, chunk)
 
 
 def _write_plan(out, size: int) -> None:
@@ -193,25 +193,85 @@ def _write_plan(out, size: int) -> None:
         plan.write_text(json.dumps({"agents_per_group": size}))
 
 
+class Programs(NamedTuple):
+    """A run's programs, compiled for groups of `size` agents (see `compile_programs`)."""
+
+    trainer: Any  # loop.Trainer
+    progress: Any  # what the trainer's in-scan callback calls (execute's `progress`)
+    size: int
+    fresh: Any  # jax.stages.Compiled: (keys, hparams) -> TrainState
+    prefill: Any  # (TrainState, hparams) -> TrainState, the state donated
+    run: Any  # (TrainState, hparams, start) -> (TrainState, metrics of one evaluation segment)
+    compile_s: float
+
+
+def _sharded(fn, mesh: Mesh, in_specs):
+    """fn over the agents axis of the mesh: every device runs its own agents (no collectives, so
+    no VMA checks)."""
+    return jax.shard_map(fn, mesh=mesh, in_specs=in_specs, out_specs=P("agents"), check_vma=False)
+
+
+def _jitted(trainer, mesh: Mesh):
+    """fresh, prefill and one evaluation segment of `trainer`, vmapped over agents, sharded, jitted."""
+    agents = P("agents")
+    fresh = jax.jit(_sharded(jax.vmap(trainer.fresh), mesh, (agents, agents)))
+    prefill = jax.jit(_sharded(jax.vmap(trainer.prefill), mesh, (agents, agents)), donate_argnums=0)
+    segment = jax.vmap(lambda state, hp, start: trainer.run(state, hp, start, 1), in_axes=(0, 0, None))
+    run = jax.jit(_sharded(segment, mesh, (agents, agents, P())), donate_argnums=0)
+    return fresh, prefill, run
+
+
+def _group_inputs(config: Config, size: int, mesh: Mesh):
+    """Shapes of a group's PRNG keys and hparams, laid out as `_execute_groups` puts them."""
+    sharding = NamedSharding(mesh, P("agents"))
+    hparams = jax.tree.map(lambda x: jax.ShapeDtypeStruct((size, *x.shape), x.dtype, sharding=sharding),
+                           HParams.from_config(config))
+    return jax.ShapeDtypeStruct((size,), jax.random.key(0).dtype, sharding=sharding), hparams
+
+
+def compile_programs(config: Config, trainer, progress, size: int) -> Programs:
+    """Compile `trainer`'s programs for groups of `size` agents from shapes alone: nothing runs
+    and no state is allocated, so this can run (in another thread) while another run trains."""
+    t0 = time.perf_counter()
+    mesh = agent_mesh()
+    fresh, prefill, run = _jitted(trainer, mesh)
+    keys, hparams = _group_inputs(config, size, mesh)
+    state = _like(jax.eval_shape(fresh, keys, hparams), mesh)
+    start = jax.ShapeDtypeStruct((), jnp.int32, sharding=NamedSharding(mesh, P()))
+    programs = (fresh.lower(keys, hparams).compile(), prefill.lower(state, hparams).compile(),
+                run.lower(state, hparams, start).compile())
+    return Programs(trainer, progress, size, *programs, time.perf_counter() - t0)
+
+
+def prepare(config: Config, agents: list[dict], out=None, progress=None, chunk=None) -> Programs:
+    """The programs `execute` with the same arguments would compile, compiled now; give them to
+    it as `programs` (the reproduction harness compiles the next cell while one trains)."""
+    trainer = TRAINERS[config.algo].make_train(config, progress)
+    return compile_programs(config, trainer, progress, _group_size(config, trainer, len(agents), chunk, out))
+
+
 def execute(config: Config, agents: list[dict], out: str | Path | None = None, progress=None,
-            chunk: int | None = None, checkpoint_every: int | None = None) -> dict:
+            chunk: int | None = None, checkpoint_every: int | None = None, programs: Programs | None = None) -> dict:
     """Train `agents`; -> dict(agents, metrics name -> np.ndarray [agents, num_evals, ...],
     state (the final TrainState when one group ran), compile_s, run_s (training time, without
     compiling and checkpointing), checkpoint_s, steps_run (env steps this call ran, summed over agents),
-    groups, chunk).
+    groups, chunk, compiled_ahead).
 
-    With `out`, checkpoints go to out/checkpoint/group-NNN/ and a rerun with the same `out`
+    programs: `prepare(config, agents, out, progress, chunk)`, compiled earlier; used if the groups
+    are still of its size (compile_s is then the time it took there). With `out`, checkpoints go to out/checkpoint/group-NNN/ and a rerun with the same `out`
     resumes from them. progress(i, metrics) is forwarded to the in-scan callback; its method
     `start(group, num_agents, evals_done)` is called, if it has one, before each group.
     The group size is planned from an estimate; when XLA finds a group too big for the device
     after all (its compiled program holds more than the state), groups of half the size are
     tried, as long as no checkpoint has fixed the plan and `chunk` was not given.
     """
-    trainer = TRAINERS[config.algo].make_train(config, progress)
+    trainer = programs.trainer if programs is not None else TRAINERS[config.algo].make_train(config, progress)
     size = _group_size(config, trainer, len(agents), chunk, out)
+    _write_plan(out, size)
     while True:
         try:
-            return _execute_groups(config, trainer, agents, size, out, progress, checkpoint_every)
+            ahead = programs if programs is not None and programs.size == size else None
+            return _execute_groups(config, trainer, agents, size, out, progress, checkpoint_every, ahead)
         except jax.errors.JaxRuntimeError as e:
             if not _out_of_memory(e):
                 raise
@@ -236,31 +296,24 @@ def _out_of_memory(error) -> bool:
     return "RESOURCE_EXHAUSTED" in str(error) or "Out of memory" in str(error)
 
 
-def _execute_groups(config: Config, trainer, agents: list[dict], size: int, out, progress, checkpoint_every) -> dict:
-    """`execute` with groups of `size` agents."""
+def _execute_groups(config: Config, trainer, agents: list[dict], size: int, out, progress, checkpoint_every,
+                    programs: Programs | None = None) -> dict:
+    """`execute` with groups of `size` agents; the programs are compiled when a group first needs
+    them (a finished run opened again compiles nothing), unless `programs` holds them."""
     every = checkpoint_every or config.checkpoint_every
     groups = [agents[i: i + size] for i in range(0, len(agents), size)]
     mesh = agent_mesh()
-
-    def sharded(fn, in_specs):  # every device runs `fn` on its own agents (no collectives, so no VMA checks)
-        return jax.shard_map(fn, mesh=mesh, in_specs=in_specs, out_specs=P("agents"), check_vma=False)
-
-    fresh = jax.jit(sharded(jax.vmap(trainer.fresh), (P("agents"), P("agents"))))
-    prefill = jax.jit(sharded(jax.vmap(trainer.prefill), (P("agents"), P("agents"))), donate_argnums=0)
-
-    def init(keys, hparams):  # two programs: see Trainer
-        return prefill(fresh(keys, hparams), hparams)
-    segment = jax.vmap(lambda state, hp, start: trainer.run(state, hp, start, 1), in_axes=(0, 0, None))
-    run = jax.jit(sharded(segment, (P("agents"), P("agents"), P())), donate_argnums=0)
-    compiled = None
+    compiled_ahead = programs is not None
     replicated = NamedSharding(mesh, P())
 
     def start(i):  # the first evaluation's index, on every device
         return jax.make_array_from_callback((), replicated, lambda _: np.int32(i))
 
-    finite = jax.jit(sharded(jax.vmap(lambda p: jnp.all(jnp.stack([jnp.all(jnp.isfinite(x)) for x in jax.tree.leaves(p)]))),
-                             P("agents")))
-    compile_s, run_s, checkpoint_s, steps_run, results, state = 0.0, 0.0, 0.0, 0, [], None
+    fresh, prefill, _ = _jitted(trainer, mesh)
+    like = _like(jax.eval_shape(lambda k, h: prefill(fresh(k, h), h), *_group_inputs(config, size, mesh)), mesh)
+    all_finite = jax.vmap(lambda p: jnp.all(jnp.stack([jnp.all(jnp.isfinite(x)) for x in jax.tree.leaves(p)])))
+    finite = jax.jit(_sharded(all_finite, mesh, P("agents")))
+    run_s, checkpoint_s, steps_run, results, state = 0.0, 0.0, 0, [], None
     with _StopOnSignal() as stop:
         for g, group in enumerate(groups):
             padded = group + [group[-1]] * (size - len(group))  # one compiled program for every group
@@ -269,20 +322,19 @@ def _execute_groups(config: Config, trainer, agents: list[dict], size: int, out,
                                                            for a in padded]), mesh))
             folder = Path(out) / "checkpoint" / f"group-{g:03d}" if out is not None else None
             state = None  # frees the last group's buffers before this one's are made: one group in memory at a time
-            like = _like(jax.eval_shape(init, keys, hparams), mesh)
             restored = checkpoint.load_progress(folder, like) if folder is not None else None
-            state, metrics, done = restored if restored else (init(keys, hparams), {}, 0)
-            if compiled is None and done < config.num_evals:  # one evaluation segment, the program every call runs
-                t0 = time.perf_counter()
-                compiled = run.lower(state, hparams, start(0)).compile()
-                compile_s = time.perf_counter() - t0
+            state, metrics, done = restored if restored else (None, {}, 0)
+            if programs is None and done < config.num_evals:
+                programs = compile_programs(config, trainer, progress, size)
+            if restored is None:
+                state = programs.prefill(programs.fresh(keys, hparams), hparams)  # two programs: see Trainer
             if hasattr(progress, "start"):
                 progress.start(g, len(padded), done)
             collected = [metrics] if metrics else []
             first = done
             t0 = time.perf_counter()
             for i in range(done, config.num_evals):
-                state, m = compiled(state, hparams, start(i))
+                state, m = programs.run(state, hparams, start(i))
                 m = _fetch(m)
                 bad = ~np.asarray(_fetch(finite(state.params)))
                 for name, v in m.items():
@@ -316,8 +368,9 @@ def _execute_groups(config: Config, trainer, agents: list[dict], size: int, out,
             steps_run += int(steps[:, -1].sum() - (steps[:, first - 1].sum() if first else 0))
     metrics = {k: np.concatenate([r[k] for r in results]) for k in results[0]}
     return {"agents": agents, "metrics": metrics, "state": state if len(groups) == 1 else None,
-            "compile_s": compile_s, "run_s": run_s - checkpoint_s, "checkpoint_s": checkpoint_s,
-            "steps_run": steps_run, "groups": len(groups), "chunk": size}
+            "compile_s": programs.compile_s if programs is not None else 0.0, "compiled_ahead": compiled_ahead,
+            "run_s": run_s - checkpoint_s, "checkpoint_s": checkpoint_s, "steps_run": steps_run,
+            "groups": len(groups), "chunk": size}
 
 
 def steps_per_second(result) -> float:

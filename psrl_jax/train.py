@@ -94,10 +94,17 @@ def run(config: Config, grid: dict | None = None, seeds: int = 1, base_seed: int
     return execute(config, agent_grid(config, grid, seeds, base_seed), out, progress, chunk)
 
 
-def execute(config: Config, agents: list[dict], out=None, progress: bool = True, chunk=None) -> dict:
-    bar = Progress(config.num_evals, progress)
+def prepare(config: Config, agents: list[dict], out=None, progress: bool = True, chunk=None) -> runner.Programs:
+    """The programs `execute` with the same arguments would compile, compiled now, with the
+    progress bar their callback drives (runner.prepare); hand them to `execute`."""
+    return runner.prepare(config, agents, out, Progress(config.num_evals, progress), chunk)
+
+
+def execute(config: Config, agents: list[dict], out=None, progress: bool = True, chunk=None,
+            programs: runner.Programs | None = None) -> dict:
+    bar = programs.progress if programs is not None else Progress(config.num_evals, progress)
     try:
-        result = runner.execute(config, agents, out, bar, chunk)
+        result = runner.execute(config, agents, out, bar, chunk, programs=programs)
     finally:
         bar.close()
     result["env_steps_per_agent"] = int(result["metrics"]["env_steps"][0, -1])

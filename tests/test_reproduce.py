@@ -1,7 +1,8 @@
 """The reproduction harness on one tiny env: its outputs, reruns that skip or resume, the probe.
 
 One CLI run of cartpole with 2 seeds (six cells, six compiled programs and the probe's, about
-a minute on a 2-core CPU) is shared by the tests; the resume test compiles one program more.
+a minute on a 2-core CPU) is shared by the tests; the resume and compile-ahead tests compile
+one program more each.
 """
 
 from __future__ import annotations
@@ -11,6 +12,7 @@ import csv
 import io
 import json
 import re
+import shutil
 
 import jax
 import numpy as np
@@ -112,6 +114,21 @@ def test_an_unfinished_cell_is_resumed(grid):
     timing = json.loads((out / "timing.json").read_text())["envs"]["cartpole"]["cells"]
     assert timing["true-state"]["status"] == "resumed"
     assert {p: t for p, t in _mtimes(out).items() if p in others} == others
+
+
+def test_a_cell_compiled_ahead_trains_as_one_compiled_in_turn(grid):
+    """Every cell after the first compiled in a thread while the one before it trained; a cell
+    trained alone, compiled in turn, gives the same metrics."""
+    out, args = grid
+    cells = json.loads((out / "timing.json").read_text())["envs"]["cartpole"]["cells"]
+    assert [c["compiled_ahead"] for c in cells.values()][1:] == [True] * 5
+    folder = out / "cartpole" / "e2e"
+    metrics = (folder / "metrics.csv").read_text()
+    shutil.rmtree(folder)
+    code, printed = _main(args)
+    assert code == 0 and printed.count("finished earlier: skipped") == 5
+    assert json.loads((out / "timing.json").read_text())["envs"]["cartpole"]["cells"]["e2e"]["compiled_ahead"] is False
+    assert (folder / "metrics.csv").read_text() == metrics
 
 
 def test_the_probe_rollout_sees_the_final_evaluation(grid):

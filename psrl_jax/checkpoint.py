@@ -76,6 +76,7 @@ def restore(path: str | Path, like=None):
         raise Incompatible(f"cannot resume from {path}, written by another version of psrl-jax? {what}; "
                            "start the run again (without --resume) or resume it with the version that "
                            "wrote it") from None
+
     def typed(r, x):  # a shape of keys says no impl: ours are the default one's (jax.random.key)
         impl = jax.random.key_impl(x) if isinstance(x, jax.Array) else None
         return jax.random.wrap_key_data(r, impl=impl) if _is_key(x) else r

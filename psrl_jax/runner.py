@@ -257,8 +257,9 @@ def execute(config: Config, agents: list[dict], out: str | Path | None = None, p
     compiling and checkpointing), checkpoint_s, steps_run (env steps this call ran, summed over agents),
     groups, chunk, compiled_ahead).
 
-    programs: `prepare(config, agents, out, progress, chunk)`, compiled earlier; used if the groups
-    are still of its size (compile_s is then the time it took there). With `out`, checkpoints go to out/checkpoint/group-NNN/ and a rerun with the same `out`
+    programs: `prepare(config, agents, out, progress, chunk)` with the same arguments, compiled
+    earlier; used while the groups are of its size (compile_s is then the time it took there).
+    With `out`, checkpoints go to out/checkpoint/group-NNN/ and a rerun with the same `out`
     resumes from them. progress(i, metrics) is forwarded to the in-scan callback; its method
     `start(group, num_agents, evals_done)` is called, if it has one, before each group.
     The group size is planned from an estimate; when XLA finds a group too big for the device

@@ -70,6 +70,7 @@ class Config:
     batch_size: int = _field(128, low=1, doc="replay minibatch")
     learning_starts: int = _field(5_000, low=0, doc="env steps before the first update")
     train_every: int = _field(1, low=1, doc="vector env steps between gradient steps")
+    huber_delta: float = _field(0.0, low=0.0, doc="TD errors beyond this are penalised linearly (Huber); 0: squared")
     target_every: int = _field(1_000, low=1, doc="env steps between target-network copies")
     eps_start: float = _field(1.0, low=0.0, high=1.0, doc="initial exploration rate")
     eps_end: float = _field(0.05, low=0.0, high=1.0, doc="final exploration rate")
@@ -99,6 +100,7 @@ class HParams:
     lr: jnp.ndarray
     lr_decay: jnp.ndarray
     gamma: jnp.ndarray
+    huber_delta: jnp.ndarray
     eps_end: jnp.ndarray
     eps_decay_steps: jnp.ndarray
     ent_coef: jnp.ndarray

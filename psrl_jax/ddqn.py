@@ -93,9 +93,10 @@ def make_train(config: Config, progress=None):
         mask = 1.0 - jnp.logical_and(first["truncated"], ~first["terminated"])
         common = (first["action"], first["reward"], first["terminated"], hp.gamma, mask)
         if method.asymmetric:
-            rl = losses.adqn_loss(out["q"], out["critic_q"], y["critic"], y["q_next"], y["critic_next"], *common)
+            rl = losses.adqn_loss(out["q"], out["critic_q"], y["critic"], y["q_next"], y["critic_next"], *common,
+                                  hp.huber_delta)
         else:
-            rl = losses.ddqn_loss(out["q"], y["q_next_online"], y["q_next"], *common)
+            rl = losses.ddqn_loss(out["q"], y["q_next_online"], y["q_next"], *common, hp.huber_delta)
         sup = losses.supervised_loss(out["state"], first["state"] / scale)
         return losses.psrl_loss(rl, sup, hp.beta * ph.supervised, ph.rl)
 

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import jax
 import jax.numpy as jnp
+import optax
 
 
 def _masked_mean(x, mask):
@@ -25,25 +26,31 @@ def supervised_loss(pred, target):
     return jnp.mean(err), {"state_mse": jnp.mean(err), "state_mse_dims": jnp.mean(err.reshape(-1, err.shape[-1]), 0)}
 
 
-def ddqn_loss(q, q_next_online, q_next_target, action, reward, terminated, gamma, mask=None):
+def td_penalty(td, huber_delta=0.0):
+    """td^2, or where huber_delta (f32[], may be traced) > 0 the Huber penalty scaled to match it
+    near zero: td^2 for |td| <= delta, 2 delta |td| - delta^2 beyond (gradients bounded by 2 delta)."""
+    return jnp.where(huber_delta > 0, 2.0 * optax.huber_loss(td, delta=huber_delta), jnp.square(td))
+
+
+def ddqn_loss(q, q_next_online, q_next_target, action, reward, terminated, gamma, mask=None, huber_delta=0.0):
     """Double DQN: the online net picks a' = argmax Q(o', .), the target net values it.
 
     q, q_next_online, q_next_target: f32[B, A]; action int32[B]; reward f32[B];
     terminated bool[B] (no bootstrap; truncation is not termination); gamma f32[];
     mask f32[B] or None (weights of the transitions, e.g. 0 for truncated ones).
-    y = r + gamma * (1 - terminated) * Q_target(o', argmax_a Q_online(o', a)); loss = mean (Q(o, a) - y)^2.
+    y = r + gamma * (1 - terminated) * Q_target(o', argmax_a Q_online(o', a));
+    loss = mean td_penalty(Q(o, a) - y, huber_delta) (the squared error by default).
     """
     best = jnp.argmax(q_next_online, axis=-1)
     next_value = jnp.take_along_axis(q_next_target, best[..., None], axis=-1)[..., 0]
     target = jax.lax.stop_gradient(reward + gamma * (1.0 - terminated) * next_value)
     q_taken = jnp.take_along_axis(q, action[..., None].astype(jnp.int32), axis=-1)[..., 0]
-    td = q_taken - target
-    loss = _masked_mean(jnp.square(td), mask)
+    loss = _masked_mean(td_penalty(q_taken - target, huber_delta), mask)
     return loss, {"td_loss": loss, "q_mean": _masked_mean(q_taken, mask)}
 
 
 def adqn_loss(q, critic_q, critic_target, q_next_target, critic_next_target, action, reward, terminated,
-              gamma, mask=None):
+              gamma, mask=None, huber_delta=0.0):
     """Asymmetric DQN (Baisero, Daley & Amato 2022): a critic Qbar(o, s, a) that sees the true
     state, and the acting Q(o, a) regressed onto it.
 
@@ -52,12 +59,12 @@ def adqn_loss(q, critic_q, critic_target, q_next_target, critic_next_target, act
     network's Q(o', .) and Qbar(o', s', .); action int32[B]; reward f32[B]; terminated bool[B];
     gamma f32[]; mask f32[B] or None (weights of the critic's transitions, e.g. 0 where truncated).
     critic: y = r + gamma * (1 - terminated) * Qbar_target(o', s', argmax_a Q_target(o', a)),
-            loss (Qbar(o, s, a) - y)^2;
+            loss td_penalty(Qbar(o, s, a) - y, huber_delta);
     actor:  (Q(o, .) - Qbar_target(o, s, .))^2 over every action (needs no o', so no mask);
     loss = mean of the two.
     """
     critic, critic_aux = ddqn_loss(critic_q, q_next_target, critic_next_target, action, reward, terminated,
-                                   gamma, mask)
+                                   gamma, mask, huber_delta)
     actor = jnp.mean(jnp.square(q - jax.lax.stop_gradient(critic_target)))
     return 0.5 * (critic + actor), {"td_loss": critic, "actor_loss": actor, "q_mean": critic_aux["q_mean"]}
 

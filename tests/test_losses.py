@@ -140,3 +140,15 @@ def test_categorical_log_prob_and_entropy():
     assert float(distributions.log_prob(logits, None, jnp.array([1]), True)[0]) == pytest.approx(np.log(0.75))
     h = -(0.25 * np.log(0.25) + 0.75 * np.log(0.75))
     assert float(distributions.entropy(logits, None, True)[0]) == pytest.approx(h, rel=1e-6)
+
+
+def test_huber_td_penalty_by_hand():
+    """Squared within delta, then linear with the same value and slope at |td| = delta."""
+    td = jnp.array([0.5, -2.0, 3.0])
+    np.testing.assert_allclose(losses.td_penalty(td, 1.0), [0.25, 2 * 2 - 1, 2 * 3 - 1], rtol=1e-6)
+    np.testing.assert_allclose(losses.td_penalty(td, 0.0), [0.25, 4.0, 9.0], rtol=1e-6)  # 0: squared
+    np.testing.assert_allclose(jax.grad(lambda x: losses.td_penalty(x, 1.0).sum())(td), [1.0, -2.0, 2.0], rtol=1e-6)
+    q, q_next = jnp.array([[0.0, 0.0]]), jnp.array([[0.0, 10.0]])
+    loss, _ = losses.ddqn_loss(q, q_next, q_next, jnp.array([0]), jnp.array([1.0]), jnp.array([False]), 0.5,
+                               huber_delta=2.0)
+    assert float(loss) == pytest.approx(2 * 2 * 6 - 4)  # td = 0 - (1 + 0.5 * 10) = -6

@@ -50,7 +50,7 @@ class Config:
     k: int = _field(0, low=0, doc="latent features h used (0..k_max)")
     k_max: int = _field(4, low=0, doc="width of the latent head; K is masked to its first k")
     beta: float = _field(1.0, low=0.0, doc="weight of the supervised loss on g")
-    lr: float = _field(2.5e-4, low=0.0, doc="Adam learning rate", high=1.0)
+    lr: float = _field(2.5e-4, low=0.0, doc="Adam learning rate (at the start: see lr_decay)", high=1.0)
     lr_decay: float = _field(0.0, low=0.0, high=1.0,
                              doc="the learning rate falls linearly by this fraction of lr over training (1: to 0)")
     gamma: float = _field(0.99, low=0.0, high=1.0, doc="discount")
@@ -117,7 +117,7 @@ class HParams:
 
     def learning_rate(self, progress: jnp.ndarray) -> jnp.ndarray:
         """Adam's step size at `progress` (env steps / total_steps, float[]): lr, decayed linearly
-        by lr_decay (a late-training collapse of DDQN on CartPole is what it is for)."""
+        by lr_decay (tried against DDQN's late collapse on CartPole: RESULTS.md)."""
         return self.lr * (1.0 - self.lr_decay * jnp.clip(progress, 0.0, 1.0))
 
 

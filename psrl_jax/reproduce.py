@@ -169,8 +169,9 @@ def probe_env(env_dir: Path) -> None:
 def run(env_names: list[str], seeds: int, out: str | Path, overrides: dict | None = None,
         progress: bool = True) -> dict:
     """Train every cell of every env (skipping finished ones), then probe each env's psrl cell
-    (once); each cell after the first compiles while the one before it trains. -> the timing, also in out/timing.json. Every cell is planned and its folder
-    checked before anything compiles (ConfigError). A cell that fails (non-finite values, too
+    (once); each cell after the first compiles while the one before it trains. -> the timing,
+    also in out/timing.json. Every cell is planned and its folder checked before anything
+    compiles (ConfigError). A cell that fails (non-finite values, too
     little memory) is recorded as failed and the others go on; runner.Interrupted stops the
     run, and a rerun continues it."""
     out = Path(out)

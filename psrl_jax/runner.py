@@ -229,6 +229,11 @@ def _group_inputs(config: Config, size: int, mesh: Mesh):
     return jax.ShapeDtypeStruct((size,), jax.random.key(0).dtype, sharding=sharding), hparams
 
 
+def _state_like(config: Config, trainer, size: int, mesh: Mesh):
+    """Shapes of a group's TrainState, laid out as `init` makes it (prefill keeps fresh's shapes)."""
+    return _like(jax.eval_shape(jax.vmap(trainer.fresh), *_group_inputs(config, size, mesh)), mesh)
+
+
 def compile_programs(config: Config, trainer, progress, size: int) -> Programs:
     """Compile `trainer`'s programs for groups of `size` agents from shapes alone: nothing runs
     and no state is allocated, so this can run (in another thread) while another run trains."""
@@ -236,7 +241,7 @@ def compile_programs(config: Config, trainer, progress, size: int) -> Programs:
     mesh = agent_mesh()
     fresh, prefill, run = _jitted(trainer, mesh)
     keys, hparams = _group_inputs(config, size, mesh)
-    state = _like(jax.eval_shape(fresh, keys, hparams), mesh)
+    state = _state_like(config, trainer, size, mesh)
     start = jax.ShapeDtypeStruct((), jnp.int32, sharding=NamedSharding(mesh, P()))
     programs = (fresh.lower(keys, hparams).compile(), prefill.lower(state, hparams).compile(),
                 run.lower(state, hparams, start).compile())
@@ -310,8 +315,7 @@ def _execute_groups(config: Config, trainer, agents: list[dict], size: int, out,
     def start(i):  # the first evaluation's index, on every device
         return jax.make_array_from_callback((), replicated, lambda _: np.int32(i))
 
-    fresh, prefill, _ = _jitted(trainer, mesh)
-    like = _like(jax.eval_shape(lambda k, h: prefill(fresh(k, h), h), *_group_inputs(config, size, mesh)), mesh)
+    like = _state_like(config, trainer, size, mesh)
     all_finite = jax.vmap(lambda p: jnp.all(jnp.stack([jnp.all(jnp.isfinite(x)) for x in jax.tree.leaves(p)])))
     finite = jax.jit(_sharded(all_finite, mesh, P("agents")))
     run_s, checkpoint_s, steps_run, results, state = 0.0, 0.0, 0, [], None

@@ -104,7 +104,9 @@ def probe_run(run_dir: str | Path, agents: list[int], episodes: int, seed: int =
     out `episodes` episodes to fit the probe on and `episodes` held-out ones, from keys of
     `seed` and the agent's own seed. -> one dict per agent: its run.json entry, and
     raw_mse (g(o) against s on the held-out episodes), probe_mse (the linear probe fitted on
-    the first episodes, scored on the held-out ones), fit_steps, test_steps."""
+    the first episodes, scored on the held-out ones), state_var (the variance of s over the
+    held-out steps, mean over dimensions: the MSE of always predicting the mean state, which
+    differs between agents whose policies visit different states), fit_steps, test_steps."""
     run_dir = Path(run_dir)
     config, run_agents, _ = train.load_run(run_dir)
     spec = [run_agents[i] for i in agents]
@@ -117,5 +119,5 @@ def probe_run(run_dir: str | Path, agents: list[int], episodes: int, seed: int =
     for i, agent in enumerate(spec):
         (g_fit, s_fit), (g, s) = pairs(fit, i), pairs(test, i)
         rows.append({**agent, "raw_mse": raw_mse(g, s), "probe_mse": linear_probe(g_fit, s_fit, g, s),
-                     "fit_steps": len(g_fit), "test_steps": len(g)})
+                     "state_var": float(np.mean(np.var(s, axis=0))), "fit_steps": len(g_fit), "test_steps": len(g)})
     return rows

@@ -350,13 +350,15 @@ def write_figures(data: dict[str, dict], out: Path) -> list[Path]:
 # Table 1 -----------------------------------------------------------------------------------
 
 TABLE1_COLUMNS = [("psrl0", "PSRL-0", "raw_mse", True), ("e2e_raw", "E2E-(0+n)", "raw_mse", False),
-                  ("e2e_probe", "E2E-(0+n)", "probe_mse", False), ("psrl0_probe", "PSRL-0", "probe_mse", True)]
+                  ("e2e_probe", "E2E-(0+n)", "probe_mse", False), ("psrl0_probe", "PSRL-0", "probe_mse", True),
+                  ("psrl0_var", "PSRL-0", "state_var", True), ("e2e_var", "E2E-(0+n)", "state_var", False)]
 
 
 def table1_values(data: dict) -> dict[str, np.ndarray]:
-    """Per-seed test MSEs of one env from its probe rows: column name -> f64[S]."""
+    """Per-seed test MSEs (and variances of s) of one env from its probe rows: column name -> f64[S]
+    (NaN where a probe.json predates the key)."""
     rows = data["probe"] or []
-    return {name: np.array([r[key] for r in rows if (r["beta"] > 0) == supervised and r["k"] == 0])
+    return {name: np.array([r.get(key, np.nan) for r in rows if (r["beta"] > 0) == supervised and r["k"] == 0])
             for name, _, key, supervised in TABLE1_COLUMNS}
 
 
@@ -382,10 +384,12 @@ def pm(mean: float, std: float, digits: int = 3) -> str:
 
 def table1_markdown(rows: list[dict]) -> str:
     head = ("| Environment | n | seeds | PSRL-0 | E2E-(0+n), raw as the paper | E2E-(0+n), linear probe "
-            "| PSRL-0, linear probe | paper PSRL-0 | paper E2E |\n|" + " --- |" * 9 + "\n")
+            "| PSRL-0, linear probe | variance of s, PSRL-0's episodes | variance of s, E2E's episodes "
+            "| paper PSRL-0 | paper E2E |\n|" + " --- |" * 11 + "\n")
     body = "".join(
         f"| {TITLES[r['env']]} | {r['n']} | {r['seeds']} | "
-        + " | ".join(pm(r[f"{c}_mean"], r[f"{c}_std"]) for c, *_ in TABLE1_COLUMNS)
+        + " | ".join(pm(r[f"{c}_mean"], r[f"{c}_std"]) if np.isfinite(r[f"{c}_mean"]) else "-"
+                     for c, *_ in TABLE1_COLUMNS)
         + f" | {pm(r['paper_psrl0_mean'], r['paper_psrl0_std'])} | {pm(r['paper_e2e_mean'], r['paper_e2e_std'])} |\n"
         for r in rows)
     return head + body
@@ -404,8 +408,10 @@ def write_table1(rows: list[dict], out: Path) -> None:
         "(greedy for DDQN, the mean action for PPO); every number is the MSE over all their steps and state "
         "dimensions. PSRL-0 is the psrl cell's K = 0 agent; E2E-(0+n) its beta = 0 agent, whose n-dim g is "
         "trained by RL alone: 'raw' reads it as the state as the paper does, the linear probe (least squares "
-        f"with a bias from g to s) is fitted on another {PROBE_EPISODES} episodes of the same agent. The paper's "
-        "E2E column is its 'E2E' embedding of dimension n.\n")
+        f"with a bias from g to s) is fitted on another {PROBE_EPISODES} episodes of the same agent. The variance "
+        "of s on an agent's held-out episodes (mean over dimensions; '-' where not recorded) is the MSE of "
+        "always guessing the mean state: agents whose policies differ see states of different spread, so "
+        "their MSEs compare only beside it. The paper's E2E column is its 'E2E' embedding of dimension n.\n")
 
 
 # The report --------------------------------------------------------------------------------
@@ -495,28 +501,31 @@ def paper_claims(env: str, algo: str) -> dict[str, list[Claim]]:
         Claim("while PSRL yields highly accurate state predictions, latent embedding in E2E is entirely "
               "uninterpretable, with distance to true state often many orders of magnitude higher",
               [("lower_mse", "psrl0", "e2e_raw")]),
-        Claim(f"Table 1: PSRL-0 test MSE {paper_mse:g} (ours within a factor of 10)",
-              [("same_order", "psrl0", paper_mse)]),
-        Claim("(not the paper's: the fair comparison of DESIGN.md) PSRL-0's g is closer to s than a linear "
-              "probe of the E2E-(0+n) embedding", [("lower_mse", "psrl0", "e2e_probe")])]
+        Claim(f"Table 1: PSRL-0 test MSE {paper_mse:g} (ours at or below it)",
+              [("at_most", "psrl0", paper_mse)]),
+        Claim("(not the paper's: the fair comparison of DESIGN.md) PSRL-0's g is at least 10 times closer to s "
+              "than a linear probe of the E2E-(0+n) embedding", [("tenfold_lower_mse", "psrl0", "e2e_probe")])]
     return {"results": main, "ablations": ablations, "interpretability": interpretability}
 
 
-def check(relation: str, a: str, b, data: dict) -> tuple[bool | None, str]:
+def check(relation: str, a: str, b, data: dict) -> tuple[bool | str | None, str]:
     """One relation on an env's numbers: AUC (mean evaluation return) for better / comparable /
-    not_better, the final return for solves, Table 1's per-seed MSEs for lower_mse and
-    same_order. -> (holds, or None if a method did not run; the numbers)."""
-    if relation in ("lower_mse", "same_order"):
+    not_better, the final return for solves, Table 1's per-seed MSEs for lower_mse,
+    tenfold_lower_mse (10 x a's below b's) and at_most (a's mean at most the number b).
+    -> (holds; None if a method did not run; "no signal" if the two methods' every evaluation
+    of every seed was one and the same return, as when neither learned; the numbers)."""
+    if relation in ("lower_mse", "tenfold_lower_mse", "at_most"):
         mse = table1_values(data)
         names = {name: f"{label}{' (probe)' if key == 'probe_mse' else ''}" for name, label, key, _ in TABLE1_COLUMNS}
         if not len(mse[a]):
             return None, "no Table 1"
-        if relation == "same_order":
+        if relation == "at_most":
             ratio = float(np.mean(mse[a])) / b
-            return 0.1 <= ratio <= 10, f"{names[a]} MSE {pm(mse[a].mean(), mse[a].std())}, {ratio:.3g} x the paper's"
-        c = compare(mse[a], mse[b])
+            return ratio <= 1, f"{names[a]} MSE {pm(mse[a].mean(), mse[a].std())}, {ratio:.3g} x the paper's"
+        factor = 10 if relation == "tenfold_lower_mse" else 1
+        c = compare(factor * mse[a], mse[b])
         return c < 0, (f"{names[a]} MSE {pm(mse[a].mean(), mse[a].std())} vs "
-                       f"{names[b]} {pm(mse[b].mean(), mse[b].std())}")
+                       f"{names[b]} {pm(mse[b].mean(), mse[b].std())}, {mse[b].mean() / mse[a].mean():.3g} x")
     curves = data["curves"]
     missing = [m for m in ([a] if relation == "solves" else [a, b]) if m not in curves]
     if missing:
@@ -525,18 +534,25 @@ def check(relation: str, a: str, b, data: dict) -> tuple[bool | None, str]:
         final = curves[a]["return"][:, -1]
         return bool(final.mean() >= b), f"{a} final return {pm(final.mean(), final.std(), 4)}"
     x, y = (curves[m]["return"].mean(1) for m in (a, b))  # AUC per seed
+    numbers = f"AUC {a} {pm(x.mean(), x.std(), 4)} vs {b} {pm(y.mean(), y.std(), 4)}"
+    flat = np.unique(np.concatenate([curves[m]["return"].ravel() for m in (a, b)]))
+    if len(flat) == 1:
+        return "no signal", f"{numbers}: every evaluation {flat[0]:g}"
     c = compare(x, y)
     holds = {"better": c > 0, "comparable": c == 0, "not_better": c <= 0}[relation]
-    return holds, f"AUC {a} {pm(x.mean(), x.std(), 4)} vs {b} {pm(y.mean(), y.std(), 4)}"
+    return holds, numbers
 
 
 def verdict(claim: Claim, data: dict) -> tuple[str, str]:
-    """-> ("agrees" | "does not agree" | "not run", the numbers behind it)."""
+    """-> ("agrees" | "does not agree" | "no signal" | "not run", the numbers behind it); "no
+    signal" where a check compared two methods that both returned one value throughout."""
     results = [check(*c, data) for c in claim.checks]
     missing = list(dict.fromkeys(text for holds, text in results if holds is None))
     if missing:
         return "not run", "; ".join(missing)
     numbers = "; ".join(text for _, text in results)
+    if any(h == "no signal" for h, _ in results):
+        return "no signal", numbers
     holds = (any if claim.any_of else all)(h for h, _ in results)
     return ("agrees" if holds else "does not agree"), numbers
 
@@ -564,7 +580,11 @@ def report(data: dict[str, dict], table: list[dict], timing: dict) -> str:
         "averaged over seeds) exceeds B's by more than two standard errors (Welch, over seeds); *comparable*: "
         "neither exceeds the other so; *no advantage*: A does not exceed B so.",
         "- *solves*: the mean final evaluation return reaches Gym's threshold.",
-        "- Table 1 claims use the per-seed test MSEs of table1.md, compared the same way.",
+        "- *no signal*: both methods returned one and the same value at every evaluation of every seed "
+        "(neither learned), so the comparison says nothing.",
+        "- Table 1 claims use the per-seed test MSEs of table1.md, compared the same way (*10 times closer*: "
+        "10 x A's MSE is below B's by more than two standard errors); *at or below* the paper's compares our "
+        "mean with the paper's.",
         "- PSRL-K's comparisons use PSRL-0 unless the claim names K; E2E-(0+n) is PSRL-0's architecture "
         "trained by RL alone (beta = 0).\n",
         "With few seeds or short budgets the verdicts say little (the paper gives neither its seeds nor its "

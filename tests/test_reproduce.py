@@ -71,17 +71,19 @@ def test_every_output_is_written(grid):
     psrl0 = [a["raw_mse"] for a in agents if a["beta"] > 0]
     assert float(row["e2e_probe_mean"]) == pytest.approx(np.mean(e2e))
     assert float(row["psrl0_std"]) == pytest.approx(np.std(psrl0))
+    assert float(row["e2e_var_mean"]) == pytest.approx(np.mean([a["state_var"] for a in agents if a["beta"] == 0]))
+    assert all(a["state_var"] > 0 for a in agents)  # the cart moves in every episode
     assert row["env"] == "cartpole" and row["n"] == "4" and float(row["paper_psrl0_mean"]) == 0.2
     assert "| CartPole | 4 | 2 |" in (out / "table1.md").read_text()
     report = (out / "report.md").read_text()
     assert [h for h in re.findall(r"^## (.+?)(?: \(|$)", report, re.M)] == \
         [reproduce.TITLES[e] for e in reproduce.ENVS] + ["Table 1", "Timing"]
-    verdicts = re.findall(r"\| (agrees|does not agree|not run) \|$", report, re.M)
+    verdicts = re.findall(r"\| (agrees|does not agree|no signal|not run) \|$", report, re.M)
     claims = [c for env in reproduce.ENVS for part in reproduce.paper_claims(env, DEFAULT_ALGO[env]).values()
               for c in part]
     assert len(verdicts) == len(claims)  # every claim of every env has its verdict
     acrobot = report.split("## Acrobot")[1].split("## CartPole")[0]
-    assert "Not run." in acrobot and set(re.findall(r"\| (agrees|does not agree|not run) \|", acrobot)) == {"not run"}
+    assert "Not run." in acrobot and set(re.findall(r"\| (agrees|does not agree|no signal|not run) \|", acrobot)) == {"not run"}
     solved = re.search(r"PSRL-0 solves CartPole-v1 .*\| PSRL-0 final return ([\d.]+) \+- [\d.]+ \| (.+) \|", report)
     assert float(solved[1]) < 475 and solved[2] == "does not agree"  # 160 env steps: far from solved
 
@@ -177,6 +179,25 @@ def test_verdicts_follow_the_numbers():
     assert reproduce.verdict(claim, curves(**{"PSRL-0": [[5, 9]]})) == ("not run", "no run of E2E")
     either = reproduce.Claim("x", [("better", "E2E", "PSRL-0"), ("comparable", "E2E", "PSRL-0")], any_of=True)
     assert reproduce.verdict(either, curves(**{"PSRL-0": [[5, 9], [1, 2]], "E2E": [[1, 2], [5, 9]]}))[0] == "agrees"
+    comparable = reproduce.Claim("x", [("comparable", "E2E", "true-state")])
+    flat = curves(**{"E2E": [[-200, -200], [-200, -200]], "true-state": [[-200, -200], [-200, -200]]})
+    assert reproduce.verdict(comparable, flat) == ("no signal", "AUC E2E -200 +- 0 vs true-state -200 +- 0: "
+                                                                "every evaluation -200")  # neither learned
+
+
+def test_table1_verdicts_follow_the_numbers():
+    def probed(psrl0, e2e_probe):
+        rows = [{"k": 0, "beta": 1.0, "raw_mse": m, "probe_mse": m} for m in psrl0] + \
+            [{"k": 0, "beta": 0.0, "raw_mse": 1e3, "probe_mse": m} for m in e2e_probe]
+        return {"curves": {}, "probe": rows}
+
+    at_most = reproduce.Claim("x", [("at_most", "psrl0", 0.2)])
+    assert reproduce.verdict(at_most, probed([0.1, 0.2], [1, 1]))[0] == "agrees"  # mean 0.15
+    assert reproduce.verdict(at_most, probed([0.2, 0.3], [1, 1]))[0] == "does not agree"
+    tenfold = reproduce.Claim("x", [("tenfold_lower_mse", "psrl0", "e2e_probe")])
+    assert reproduce.verdict(tenfold, probed([0.01, 0.02], [1.0, 1.1]))[0] == "agrees"  # 10 x 0.015 << 1.05
+    assert reproduce.verdict(tenfold, probed([0.2, 0.3], [1.0, 1.1]))[0] == "does not agree"  # 4.2 x only
+    assert reproduce.verdict(tenfold, {"curves": {}, "probe": None}) == ("not run", "no Table 1")
 
 
 def test_a_changed_experiment_is_refused(grid, capsys):

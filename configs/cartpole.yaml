@@ -1,5 +1,6 @@
 # CartPole-v1 from pixels with DDQN (the paper's algorithm for few discrete actions).
-# Measured on an H100 (RESULTS.md): PSRL-0 390.8 +- 126.7, ADQN 448.2, true state 500 at 1M env steps.
+# Measured on an H100 (RESULTS.md), 8 seeds, 1M env steps: PSRL-0 487.3 +- 17.3 with lr_decay 1,
+# 354.5 +- 182.9 without (DDQN's late collapse); true state 348.1 and 442.2 in two runs with it.
 algo: ddqn
 image_size: 64
 frame_stack: 4
@@ -10,6 +11,7 @@ eval_envs: 16
 k_max: 4
 beta: 1.0
 lr: 2.5e-4
+lr_decay: 1.0   # the rate falls linearly to 0: holds the policy DDQN otherwise loses late (RESULTS.md)
 gamma: 0.99
 max_grad_norm: 10.0
 conv: [[32, 8, 4], [64, 4, 2], [64, 3, 1]]

@@ -32,10 +32,12 @@ from psrl_jax.methods import METHODS
 
 
 def make_collect(config: Config, episodes: int):
-    """Build collect(params, hparams, key) -> {"g": f32[T, episodes, n] (raw units: g(o) *
-    state_scale), "s": f32[T, episodes, n], "mask": f32[T, episodes] (1 while the episode
+    """Build collect(params, hparams, key, actor=None) -> {"g": f32[T, episodes, n] (raw units:
+    g(o) * state_scale), "s": f32[T, episodes, n], "mask": f32[T, episodes] (1 while the episode
     runs)}, T the env's episode length, with the trainer's evaluation policy at the end of
-    training, stepped as evaluate.make_rollout steps them."""
+    training, stepped as evaluate.make_rollout steps them. g is always this agent's; actor,
+    the (params, hparams) of another agent of the same config, picks the actions instead of
+    this agent's policy, so that two agents' g can be scored on the same episodes."""
     policy = runner.TRAINERS[config.algo].make_train(config).policy
     env = envs.make(config.env, image_size=config.image_size, frame_stack=config.frame_stack,
                     pixels=METHODS[config.method].pixels)
@@ -47,10 +49,16 @@ def make_collect(config: Config, episodes: int):
         g, true, mask = acc
         return g.at[t].set(pred * scale), true.at[t].set(s), mask.at[t].set(alive)
 
-    def collect(params, hparams, key):
+    def collect(params, hparams, key, actor=None):
+        own = policy(params, hparams, config.total_steps)
+        acting = own if actor is None else policy(*actor, config.total_steps)
+
+        def act(obs, s):  # the actor's action, this agent's g
+            return acting(obs, s)[0], own(obs, s)[1]
+
         zeros = jnp.zeros((max_steps, episodes, env.state_size))
         acc = (zeros, zeros, jnp.zeros((max_steps, episodes)))
-        g, s, mask = rollout(policy(params, hparams, config.total_steps), key, acc, record)
+        g, s, mask = rollout(act, key, acc, record)
         return {"g": g, "s": s, "mask": mask}
 
     return collect
@@ -99,10 +107,13 @@ def restore_params(run_dir: str | Path, agents: list[int]):
     return jax.tree.map(lambda *x: jnp.stack(x), *chosen)
 
 
-def probe_run(run_dir: str | Path, agents: list[int], episodes: int, seed: int = 0) -> list[dict]:
+def probe_run(run_dir: str | Path, agents: list[int], episodes: int, seed: int = 0,
+              actors: list[int] | None = None) -> list[dict]:
     """Probe `agents` (indices into run.json) of the finished run in run_dir. Each agent rolls
     out `episodes` episodes to fit the probe on and `episodes` held-out ones, from keys of
-    `seed` and the agent's own seed. -> one dict per agent: its run.json entry, and
+    `seed` and the agent's own seed; with `actors` (indices, one per agent), the actor's
+    policy and seed make the episodes instead (the actor's own probe episodes) and the agent's
+    g is read along them. -> one dict per agent: its run.json entry, and
     raw_mse (g(o) against s on the held-out episodes), probe_mse (the linear probe fitted on
     the first episodes, scored on the held-out ones), state_var (the variance of s over the
     held-out steps, mean over dimensions: the MSE of always predicting the mean state, which
@@ -110,11 +121,17 @@ def probe_run(run_dir: str | Path, agents: list[int], episodes: int, seed: int =
     run_dir = Path(run_dir)
     config, run_agents, _ = train.load_run(run_dir)
     spec = [run_agents[i] for i in agents]
-    params = restore_params(run_dir, agents)
-    hparams = jax.tree.map(lambda *x: jnp.stack(x), *[runner.agent_hparams(config, a) for a in spec])
-    keys = jnp.stack([jax.random.split(jax.random.fold_in(jax.random.key(seed), a["seed"])) for a in spec])
+
+    def stacked(indices):
+        hparams = [runner.agent_hparams(config, run_agents[i]) for i in indices]
+        return restore_params(run_dir, indices), jax.tree.map(lambda *x: jnp.stack(x), *hparams)
+
+    params, hparams = stacked(agents)
+    actor = None if actors is None else stacked(actors)
+    keys = jnp.stack([jax.random.split(jax.random.fold_in(jax.random.key(seed), run_agents[i]["seed"]))
+                      for i in (agents if actors is None else actors)])
     collect = jax.jit(jax.vmap(make_collect(config, episodes)))
-    fit, test = (jax.device_get(collect(params, hparams, keys[:, j])) for j in (0, 1))  # fit, held-out episodes
+    fit, test = (jax.device_get(collect(params, hparams, keys[:, j], actor)) for j in (0, 1))  # fit, held-out
     rows = []
     for i, agent in enumerate(spec):
         (g_fit, s_fit), (g, s) = pairs(fit, i), pairs(test, i)

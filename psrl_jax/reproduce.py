@@ -157,10 +157,20 @@ def run_cell(cell: Cell, folder: Path, agents: list[dict], progress: bool, progr
 
 def probe_env(env_dir: Path) -> None:
     """Write out/<env>/psrl/probe.json, Table 1's per-agent numbers: probe.probe_run on the
-    psrl cell's K = 0 agents (PSRL-0 and E2E-(0+n))."""
+    psrl cell's K = 0 agents (PSRL-0 and E2E-(0+n)), each on its own episodes; and each
+    E2E-(0+n) agent's g again on the episodes of the PSRL-0 agent of its seed ("on_psrl0_"
+    keys), where both are scored on the same states."""
     folder = env_dir / "psrl"
     agents = json.loads((folder / "run.json").read_text())["agents"]
-    rows = probe.probe_run(folder, [i for i, a in enumerate(agents) if a["k"] == 0], PROBE_EPISODES, PROBE_SEED)
+    k0 = [i for i, a in enumerate(agents) if a["k"] == 0]
+    rows = probe.probe_run(folder, k0, PROBE_EPISODES, PROBE_SEED)
+    psrl0 = {agents[i]["seed"]: i for i in k0 if agents[i]["beta"] > 0}
+    e2e = [i for i in k0 if agents[i]["beta"] == 0 and agents[i]["seed"] in psrl0]
+    if e2e:
+        shared = probe.probe_run(folder, e2e, PROBE_EPISODES, PROBE_SEED, [psrl0[agents[i]["seed"]] for i in e2e])
+        by_agent = dict(zip(e2e, shared))
+        rows = [{**row, **{f"on_psrl0_{key}": by_agent[i][key] for key in ("raw_mse", "probe_mse", "state_var")}}
+                if i in by_agent else row for i, row in zip(k0, rows)]
     if jax.process_index() == 0:
         (folder / "probe.json").write_text(json.dumps({"episodes": PROBE_EPISODES, "seed": PROBE_SEED,
                                                        "agents": rows}, indent=1))
@@ -349,9 +359,13 @@ def write_figures(data: dict[str, dict], out: Path) -> list[Path]:
 
 # Table 1 -----------------------------------------------------------------------------------
 
-TABLE1_COLUMNS = [("psrl0", "PSRL-0", "raw_mse", True), ("e2e_raw", "E2E-(0+n)", "raw_mse", False),
-                  ("e2e_probe", "E2E-(0+n)", "probe_mse", False), ("psrl0_probe", "PSRL-0", "probe_mse", True),
-                  ("psrl0_var", "PSRL-0", "state_var", True), ("e2e_var", "E2E-(0+n)", "state_var", False)]
+# (column, its header, the probe.json key, whether the PSRL-0 agent's (else E2E-(0+n)'s))
+TABLE1_COLUMNS = [("psrl0", "PSRL-0", "raw_mse", True), ("e2e_raw", "E2E-(0+n), raw as the paper", "raw_mse", False),
+                  ("e2e_probe", "E2E-(0+n), linear probe", "probe_mse", False),
+                  ("e2e_probe_on_psrl0", "E2E-(0+n), linear probe on PSRL-0's episodes", "on_psrl0_probe_mse", False),
+                  ("psrl0_probe", "PSRL-0, linear probe", "probe_mse", True),
+                  ("psrl0_var", "variance of s, PSRL-0's episodes", "state_var", True),
+                  ("e2e_var", "variance of s, E2E's episodes", "state_var", False)]
 
 
 def table1_values(data: dict) -> dict[str, np.ndarray]:
@@ -383,9 +397,8 @@ def pm(mean: float, std: float, digits: int = 3) -> str:
 
 
 def table1_markdown(rows: list[dict]) -> str:
-    head = ("| Environment | n | seeds | PSRL-0 | E2E-(0+n), raw as the paper | E2E-(0+n), linear probe "
-            "| PSRL-0, linear probe | variance of s, PSRL-0's episodes | variance of s, E2E's episodes "
-            "| paper PSRL-0 | paper E2E |\n|" + " --- |" * 11 + "\n")
+    headers = ["Environment", "n", "seeds", *(h for _, h, *_ in TABLE1_COLUMNS), "paper PSRL-0", "paper E2E"]
+    head = "| " + " | ".join(headers) + " |\n|" + " --- |" * len(headers) + "\n"
     body = "".join(
         f"| {TITLES[r['env']]} | {r['n']} | {r['seeds']} | "
         + " | ".join(pm(r[f"{c}_mean"], r[f"{c}_std"]) if np.isfinite(r[f"{c}_mean"]) else "-"
@@ -409,9 +422,11 @@ def write_table1(rows: list[dict], out: Path) -> None:
         "dimensions. PSRL-0 is the psrl cell's K = 0 agent; E2E-(0+n) its beta = 0 agent, whose n-dim g is "
         "trained by RL alone: 'raw' reads it as the state as the paper does, the linear probe (least squares "
         f"with a bias from g to s) is fitted on another {PROBE_EPISODES} episodes of the same agent. The variance "
-        "of s on an agent's held-out episodes (mean over dimensions; '-' where not recorded) is the MSE of "
-        "always guessing the mean state: agents whose policies differ see states of different spread, so "
-        "their MSEs compare only beside it. The paper's E2E column is its 'E2E' embedding of dimension n.\n")
+        "of s on an agent's held-out episodes (mean over dimensions) is the MSE of always guessing the mean "
+        "state: agents whose policies differ see states of different spread, so their MSEs compare only beside "
+        "it. 'On PSRL-0's episodes' fits and scores the E2E-(0+n) probe on the episodes of the PSRL-0 agent of "
+        "the same seed instead, where both are scored on the same states. '-': not recorded by this run. The "
+        "paper's E2E column is its 'E2E' embedding of dimension n.\n")
 
 
 # The report --------------------------------------------------------------------------------
@@ -504,7 +519,9 @@ def paper_claims(env: str, algo: str) -> dict[str, list[Claim]]:
         Claim(f"Table 1: PSRL-0 test MSE {paper_mse:g} (ours at or below it)",
               [("at_most", "psrl0", paper_mse)]),
         Claim("(not the paper's: the fair comparison of DESIGN.md) PSRL-0's g is at least 10 times closer to s "
-              "than a linear probe of the E2E-(0+n) embedding", [("tenfold_lower_mse", "psrl0", "e2e_probe")])]
+              "than a linear probe of the E2E-(0+n) embedding", [("tenfold_lower_mse", "psrl0", "e2e_probe")]),
+        Claim("(not the paper's) ... and so when the probe is fitted and scored on PSRL-0's episodes",
+              [("tenfold_lower_mse", "psrl0", "e2e_probe_on_psrl0")])]
     return {"results": main, "ablations": ablations, "interpretability": interpretability}
 
 
@@ -516,9 +533,12 @@ def check(relation: str, a: str, b, data: dict) -> tuple[bool | str | None, str]
     of every seed was one and the same return, as when neither learned; the numbers)."""
     if relation in ("lower_mse", "tenfold_lower_mse", "at_most"):
         mse = table1_values(data)
-        names = {name: f"{label}{' (probe)' if key == 'probe_mse' else ''}" for name, label, key, _ in TABLE1_COLUMNS}
+        names = {name: header for name, header, *_ in TABLE1_COLUMNS}
         if not len(mse[a]):
             return None, "no Table 1"
+        unrecorded = [names[c] for c in (a, b) if c in mse and not np.isfinite(mse[c]).all()]
+        if unrecorded:
+            return None, f"{' and '.join(unrecorded)}: not recorded by this run"
         if relation == "at_most":
             ratio = float(np.mean(mse[a])) / b
             return ratio <= 1, f"{names[a]} MSE {pm(mse[a].mean(), mse[a].std())}, {ratio:.3g} x the paper's"

@@ -73,6 +73,11 @@ def test_every_output_is_written(grid):
     assert float(row["psrl0_std"]) == pytest.approx(np.std(psrl0))
     assert float(row["e2e_var_mean"]) == pytest.approx(np.mean([a["state_var"] for a in agents if a["beta"] == 0]))
     assert all(a["state_var"] > 0 for a in agents)  # the cart moves in every episode
+    for e2e_agent in (a for a in agents if a["beta"] == 0):  # its g again, along PSRL-0's episodes of its seed
+        mate = next(a for a in agents if a["beta"] > 0 and a["seed"] == e2e_agent["seed"])
+        assert e2e_agent["on_psrl0_state_var"] == pytest.approx(mate["state_var"], rel=1e-6)  # the same states
+    assert float(row["e2e_probe_on_psrl0_mean"]) == \
+        pytest.approx(np.mean([a["on_psrl0_probe_mse"] for a in agents if a["beta"] == 0]))
     assert row["env"] == "cartpole" and row["n"] == "4" and float(row["paper_psrl0_mean"]) == 0.2
     assert "| CartPole | 4 | 2 |" in (out / "table1.md").read_text()
     report = (out / "report.md").read_text()

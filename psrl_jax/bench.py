@@ -25,7 +25,7 @@ import numpy as np
 
 import envs
 from psrl_jax import runner, sweep, train
-from psrl_jax.config import ConfigError
+from psrl_jax.config import ConfigError, parse_overrides
 
 
 def _timed(config, agents, chunk=None) -> dict:
@@ -100,7 +100,7 @@ def main(argv=None) -> int:
         train.check_env(a.env)
         if a.seeds < 1 or a.memory_factor <= 0:
             raise ConfigError(f"--seeds must be >= 1 and --memory-factor > 0; got {a.seeds}, {a.memory_factor}")
-        config = train.config_from_flags(a.env, a.config, a.set, method=a.method, algo=a.algo,
+        config = train.config_from_flags(a.env, a.config, parse_overrides(a.set), method=a.method, algo=a.algo,
                                          total_steps=a.total_steps)
         grid = sweep.check_grid(config, sweep.parse_grid(a.grid)) if a.what == "scaling" else None
     except ConfigError as e:

@@ -254,8 +254,8 @@ def run(env: str, grid: dict, seeds: int = 1, *, method: str | None = None, algo
     Raises ConfigError (before anything compiles) for a bad key, value or option, or an `out`
     that already holds a run.
     """
-    options = {"method": method, "algo": algo, "total_steps": total_steps}
-    config = make_config(env, config_file, {**(overrides or {}), **{k: v for k, v in options.items() if v is not None}})
+    config = train.config_from_flags(env, config_file, overrides or {}, method=method, algo=algo,
+                                     total_steps=total_steps)
     if seeds < 1:
         raise ConfigError(f"seeds must be >= 1; got {seeds}")
     grid = check_grid(config, grid)

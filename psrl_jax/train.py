@@ -253,12 +253,12 @@ def check_env(name: str) -> None:
         raise ConfigError(f"unknown env {name!r}; valid envs: {', '.join(envs.REGISTRY)}")
 
 
-def config_from_flags(env: str, config_file, sets: list[str], **flags) -> Config:
-    """The config a command line gives: `config_file` (default configs/<env>.yaml), then its
-    --set KEY=VALUE items, then the config keys of `flags` that were given (not None)."""
-    overrides = parse_overrides(sets)
-    overrides.update({key: value for key, value in flags.items() if value is not None})
-    return make_config(env, config_file, overrides)
+def config_from_flags(env: str, config_file, overrides: dict, **flags) -> Config:
+    """The config a command line (or sweep.run) gives: `config_file` (default
+    configs/<env>.yaml), then `overrides` (the parsed --set KEY=VALUE items), then the config
+    keys of `flags` that were given (not None)."""
+    given = {key: value for key, value in flags.items() if value is not None}
+    return make_config(env, config_file, {**overrides, **given})
 
 
 def config_from_args(a) -> tuple[Config, dict]:
@@ -269,8 +269,8 @@ def config_from_args(a) -> tuple[Config, dict]:
         raise ConfigError(f"--chunk must be >= 1; got {a.chunk}")
     ks = a.k or None
     betas = a.beta or None
-    config = config_from_flags(a.env, a.config, a.set, method=a.method, algo=a.algo, total_steps=a.total_steps,
-                               k=max(ks) if ks else None)
+    config = config_from_flags(a.env, a.config, parse_overrides(a.set), method=a.method, algo=a.algo,
+                               total_steps=a.total_steps, k=max(ks) if ks else None)
     for k in ks or []:
         if not 0 <= k <= config.k_max:
             raise ConfigError(f"k must be in [0, k_max={config.k_max}]; got {k}")

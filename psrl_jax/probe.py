@@ -31,6 +31,11 @@ from psrl_jax.evaluate import make_rollout
 from psrl_jax.methods import METHODS
 
 
+def _acting_reading(acting, reading):
+    """A policy with `acting`'s actions and `reading`'s g (both policies as Trainer.policy gives)."""
+    return lambda obs, s: (acting(obs, s)[0], reading(obs, s)[1])
+
+
 def make_collect(config: Config, episodes: int):
     """Build collect(params, hparams, key, actor=None) -> {"g": f32[T, episodes, n] (raw units:
     g(o) * state_scale), "s": f32[T, episodes, n], "mask": f32[T, episodes] (1 while the episode
@@ -51,11 +56,7 @@ def make_collect(config: Config, episodes: int):
 
     def collect(params, hparams, key, actor=None):
         own = policy(params, hparams, config.total_steps)
-        acting = own if actor is None else policy(*actor, config.total_steps)
-
-        def act(obs, s):  # the actor's action, this agent's g
-            return acting(obs, s)[0], own(obs, s)[1]
-
+        act = own if actor is None else _acting_reading(policy(*actor, config.total_steps), own)
         zeros = jnp.zeros((max_steps, episodes, env.state_size))
         acc = (zeros, zeros, jnp.zeros((max_steps, episodes)))
         g, s, mask = rollout(act, key, acc, record)

@@ -33,18 +33,46 @@ def _dense(features: int, scale: float = np.sqrt(2), dtype=None) -> nn.Dense:
     return nn.Dense(features, dtype=dtype, kernel_init=_init(scale), bias_init=nn.initializers.zeros)
 
 
+def space_to_depth(x, kernel, stride: int):
+    """The same VALID convolution with stride 1: x f32[B, H, W, C] -> f32[B, H/s, W/s, s*s*C]
+    (cropped to the rows and columns the output reads), kernel f32[k, k, C, F] -> f32[k/s, k/s, s*s*C, F].
+    Needs k % s == 0. Each s x s block of pixels becomes one pixel of s*s*C channels."""
+    k, C, F = kernel.shape[0], kernel.shape[2], kernel.shape[3]
+    q = k // stride
+    oh, ow = (x.shape[-3] - k) // stride + 1, (x.shape[-2] - k) // stride + 1
+    h, w = stride * (oh - 1 + q), stride * (ow - 1 + q)
+    x = x[..., :h, :w, :].reshape(*x.shape[:-3], h // stride, stride, w // stride, stride, C)
+    x = jnp.swapaxes(x, -4, -3).reshape(*x.shape[:-5], h // stride, w // stride, stride * stride * C)
+    kernel = kernel.reshape(q, stride, q, stride, C, F).transpose(0, 2, 1, 3, 4, 5)
+    return x, kernel.reshape(q, q, stride * stride * C, F)
+
+
 def im2col_conv(x, kernel, stride: int):
-    """VALID convolution as strided slices and one matrix product.
+    """VALID convolution as matrix products and slices, no convolution op.
 
     x f32[B, H, W, C], kernel f32[k, k, C, F] -> f32[B, H', W', F], equal to
-    `lax.conv_general_dilated`. XLA's CPU backend runs convolution gradients inside a
-    `while` loop (our training scan) about ten times slower than slices and a dot.
+    `lax.conv_general_dilated`. Why: XLA's CPU backend runs convolution gradients inside a
+    `while` loop (our training scan) about ten times slower, and on the GPU under vmap over
+    agents XLA's convolution is a grouped one, slower than a batched matmul (BENCHMARKS.md).
+    Where the stride divides the kernel, space-to-depth first makes the stride 1. Then of
+    two equal forms the one that moves fewer bytes: im2col (k^2 slices of x side by side,
+    times the kernel: oh*ow*k^2*C values) or shift-add (x times the kernel's k^2 taps at every
+    pixel, then the taps' shifted outputs summed: H*W*k^2*F values). The first layer of a
+    Nature CNN writes 43% fewer values by shift-add; its last by im2col.
     """
-    k = kernel.shape[0]
-    oh, ow = (x.shape[-3] - k) // stride + 1, (x.shape[-2] - k) // stride + 1
+    if stride > 1 and kernel.shape[0] % stride == 0:
+        x, kernel = space_to_depth(x, kernel, stride)
+        stride = 1
+    k, C, F = kernel.shape[0], kernel.shape[2], kernel.shape[3]
+    H, W = x.shape[-3], x.shape[-2]
+    oh, ow = (H - k) // stride + 1, (W - k) // stride + 1
+    if stride == 1 and H * W * F < oh * ow * C:
+        taps = x @ kernel.transpose(2, 0, 1, 3).reshape(C, k * k * F)  # [B, H, W, k*k*F]
+        taps = taps.reshape(*taps.shape[:-1], k, k, F)
+        return sum(taps[..., i: i + oh, j: j + ow, i, j, :] for i in range(k) for j in range(k))
     cols = [x[..., i: i + stride * (oh - 1) + 1: stride, j: j + stride * (ow - 1) + 1: stride, :]
             for i in range(k) for j in range(k)]
-    return jnp.concatenate(cols, axis=-1) @ kernel.reshape(-1, kernel.shape[-1])
+    return jnp.concatenate(cols, axis=-1) @ kernel.reshape(-1, F)
 
 
 class Conv(nn.Module):

@@ -27,7 +27,11 @@ def _frames(n=5, size=16, seed=0):
 def test_im2col_equals_xla_convolution():
     x = jax.random.normal(jax.random.key(0), (3, 19, 17, 5))
     w = jax.random.normal(jax.random.key(1), (4, 4, 5, 6))
-    for stride in (1, 2, 3):
+    w8 = jax.random.normal(jax.random.key(2), (8, 8, 5, 3))
+    w1 = jax.random.normal(jax.random.key(3), (3, 3, 5, 2))
+    # stride 2 and 4 divide the kernel (space-to-depth); 3 does not; sizes leave remainders.
+    # Few output channels (w8, w1) take the shift-add form, many (w) im2col's.
+    for w, stride in ((w, 1), (w, 2), (w, 3), (w8, 4), (w8, 2), (w1, 1)):
         ref = jax.lax.conv_general_dilated(x, w, (stride, stride), "VALID", dimension_numbers=("NHWC", "HWIO", "NHWC"))
         np.testing.assert_allclose(im2col_conv(x, w, stride), ref, rtol=1e-4, atol=1e-4)
 

@@ -1,15 +1,17 @@
 # Acrobot-v1 from pixels with DDQN (the paper's algorithm for few discrete actions).
-# Not yet tuned on the GPU: a starting point from the CartPole config.
+# From the true state (H200, 8 seeds, RESULTS.md "Seventh session"): this config ends at -80.7 +- 4.5;
+# at 300k env steps and lr 2.5e-4 without decay, -251.6. From pixels PSRL-0 ends at -221.7 +- 141.3 (not solved).
 algo: ddqn
 image_size: 64
 frame_stack: 4
-total_steps: 300000
+total_steps: 1000000
 num_envs: 32
 num_evals: 20
 eval_envs: 16
 k_max: 4
 beta: 1.0
-lr: 2.5e-4
+lr: 1.0e-3
+lr_decay: 1.0   # the rate falls linearly to 0
 gamma: 0.99
 max_grad_norm: 10.0
 conv: [[32, 8, 4], [64, 4, 2], [64, 3, 1]]

@@ -1,6 +1,6 @@
 # CartPole-v1 from pixels with DDQN (the paper's algorithm for few discrete actions).
-# Measured on an H100 (RESULTS.md), 8 seeds, 1M env steps: PSRL-0 487.3 +- 17.3 with lr_decay 1,
-# 354.5 +- 182.9 without (DDQN's late collapse); true state 348.1 and 442.2 in two runs with it.
+# 8 seeds, 1M env steps (RESULTS.md): PSRL-0 from 361 to 487 over five runs with lr_decay 1 (every seed
+# reaches 500; one or two fall back by the last evaluation), 354.5 +- 182.9 without; true state 348 to 450.
 algo: ddqn
 image_size: 64
 frame_stack: 4

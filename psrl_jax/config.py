@@ -63,7 +63,7 @@ class Config:
     cnn_dtype: str = _field("float32", choices=("float32", "bfloat16"),
                             doc="compute dtype of the CNN encoder (parameters and heads stay float32)")
     conv_impl: str = _field("im2col", choices=("im2col", "xla"),
-                            doc="convolutions as slices + one matmul (im2col) or XLA's convolution")
+                            doc="convolutions as matrix products and slices (im2col_conv) or XLA's convolution")
     state_scale: tuple = _field((), doc="per-dimension scale of s: g predicts s / state_scale (default 1)")
     # DDQN
     buffer_size: int = _field(50_000, low=1, doc="replay capacity in transitions, per agent")

@@ -58,7 +58,7 @@ def im2col_conv(x, kernel, stride: int):
     two equal forms the one that moves fewer bytes: im2col (k^2 slices of x side by side,
     times the kernel: oh*ow*k^2*C values) or shift-add (x times the kernel's k^2 taps at every
     pixel, then the taps' shifted outputs summed: H*W*k^2*F values). The first layer of a
-    Nature CNN writes 43% fewer values by shift-add; its last by im2col.
+    Nature CNN writes 43% fewer values by shift-add; its last layer fewer by im2col.
     """
     if stride > 1 and kernel.shape[0] % stride == 0:
         x, kernel = space_to_depth(x, kernel, stride)

@@ -29,11 +29,14 @@ def test_im2col_equals_xla_convolution():
     w = jax.random.normal(jax.random.key(1), (4, 4, 5, 6))
     w8 = jax.random.normal(jax.random.key(2), (8, 8, 5, 3))
     w1 = jax.random.normal(jax.random.key(3), (3, 3, 5, 2))
-    # stride 2 and 4 divide the kernel (space-to-depth); 3 does not; sizes leave remainders.
-    # Few output channels (w8, w1) take the shift-add form, many (w) im2col's.
+    # stride 2 and 4 divide the kernel (space-to-depth); 3 does not; sizes leave remainders
+    forms = set()
     for w, stride in ((w, 1), (w, 2), (w, 3), (w8, 4), (w8, 2), (w1, 1)):
         ref = jax.lax.conv_general_dilated(x, w, (stride, stride), "VALID", dimension_numbers=("NHWC", "HWIO", "NHWC"))
         np.testing.assert_allclose(im2col_conv(x, w, stride), ref, rtol=1e-4, atol=1e-4)
+        eqns = jax.make_jaxpr(lambda x, w: im2col_conv(x, w, stride))(x, w).eqns
+        forms.add("im2col" if any(e.primitive.name == "concatenate" for e in eqns) else "shift-add")
+    assert forms == {"im2col", "shift-add"}  # both forms were checked
 
 
 def test_conv_impl_choices_give_one_network():

@@ -80,12 +80,16 @@ def make_train(config: Config, progress=None):
         return net.apply(params, x["obs"], hp.k, x["state"], ph.state_input)
 
     def targets(ts: TrainState, first, second, hp, ph):
-        """The values the loss regresses onto; they need no gradient: two forward passes outside it."""
-        nxt = apply(ts.target_params, second, hp, ph)
+        """The values the loss regresses onto; they need no gradient. Their two forward passes
+        run as one, with a leading axis of 2 (fewer, larger kernels): ddqn's online and target
+        networks on o', stacked; adqn's target network on o and o', side by side in the batch."""
         if method.asymmetric:
-            return {"q_next": nxt["q"], "critic_next": nxt["critic_q"],
-                    "critic": apply(ts.target_params, first, hp, ph)["critic_q"]}
-        return {"q_next": nxt["q"], "q_next_online": apply(ts.params, second, hp, ph)["q"]}
+            both = jax.tree.map(lambda a, b: jnp.concatenate([a, b]), first, second)
+            out = jax.tree.map(lambda v: v.reshape(2, -1, *v.shape[1:]), apply(ts.target_params, both, hp, ph))
+            return {"q_next": out["q"][1], "critic_next": out["critic_q"][1], "critic": out["critic_q"][0]}
+        stacked = jax.tree.map(lambda a, b: jnp.stack([a, b]), ts.params, ts.target_params)
+        q = jax.vmap(lambda p: apply(p, second, hp, ph)["q"])(stacked)
+        return {"q_next": q[1], "q_next_online": q[0]}
 
     def loss_fn(params, first, y, hp, ph):
         out = apply(params, first, hp, ph)

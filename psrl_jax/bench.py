@@ -2,22 +2,30 @@
 
     python -m psrl_jax.bench scaling --env cartpole --grid k=0,1,2,4 --grid lr=1e-4,2.5e-4,5e-4,1e-3 --seeds 8
     python -m psrl_jax.bench chunks --env cartpole --set buffer_size=1000000 --total-steps 20000
+    python -m psrl_jax.bench profile --env cartpole --seeds 8
 
 `scaling` trains the seeds alone (the config's point), then the whole grid times the seeds, in
 one process, and reports each one's compile and run time and the ratio of run times.
 `chunks` trains enough agents to fill `--memory-factor` times the device's memory (whole
 groups of as many agents as fit), then each group again by hand, and reports whether every
-metric of every agent is bit-identical. Neither writes checkpoints (a chunked run's replay
-buffers would take about as much disk as it needs device memory). `--json FILE` writes the
-figures; the trainer's options --method, --algo, --total-steps, --config and --set apply.
+metric of every agent is bit-identical. `profile` traces one evaluation segment of `--seeds`
+agents with `jax.profiler` (after one untraced to warm up and one timed) and sums the device's
+kernels by name: kernels and kernel-busy time per update, against the wall time per update, and
+the largest kernels. None writes checkpoints (a chunked run's replay buffers would take about
+as much disk as it needs device memory). `--json FILE` writes the figures; the trainer's
+options --method, --algo, --total-steps, --config and --set apply.
 """
 
 from __future__ import annotations
 
 import argparse
+import collections
+import glob
+import gzip
 import json
 import math
 import sys
+import tempfile
 import time
 
 import jax
@@ -67,6 +75,57 @@ def chunks(config, memory_factor: float) -> dict:
             "memory_factor": len(agents) * per_agent / device, "whole": whole, "by_hand": by_hand, "equal": equal}
 
 
+def kernel_table(events: list[dict], updates: int, top: int = 12) -> dict:
+    """Chrome-trace events of one traced segment of `updates` updates -> {"kernels": kernel calls
+    per update, "busy_ms": their summed time per update, "span_ms": first kernel's start to last
+    kernel's end, per update, "top": [{"name", "us", "calls"}] per update, largest first}.
+    Kernels are the complete ("X") events of processes named for a device ("/device:GPU:0"...), on
+    their "Stream" threads where there are such (the others summarise the same time per XLA op
+    or module); with none (a CPU run), kernels = 0 and span_ms is NaN."""
+    def named(kind):
+        return {(e["pid"], e.get("tid")) if kind == "thread_name" else e["pid"]: e.get("args", {}).get("name", "")
+                for e in events if e.get("ph") == "M" and e.get("name") == kind}
+
+    processes, threads = named("process_name"), named("thread_name")
+    on_device = [e for e in events if e.get("ph") == "X" and processes.get(e.get("pid"), "").startswith("/device:")]
+    streams = [e for e in on_device if threads.get((e["pid"], e.get("tid")), "").startswith("Stream")]
+    kernels = streams or on_device
+    time_by, calls_by = collections.Counter(), collections.Counter()
+    for e in kernels:
+        time_by[e["name"]] += e["dur"]
+        calls_by[e["name"]] += 1
+    span = (max(e["ts"] + e["dur"] for e in kernels) - min(e["ts"] for e in kernels)) if kernels else math.nan
+    return {"kernels": len(kernels) / updates, "busy_ms": sum(time_by.values()) / updates / 1e3,
+            "span_ms": span / updates / 1e3,
+            "top": [{"name": n, "us": t / updates, "calls": calls_by[n] / updates} for n, t in time_by.most_common(top)]}
+
+
+def profile(config, seeds: int, top: int) -> dict:
+    """One segment of `seeds` agents timed, one traced -> kernel_table's figures, with "updates"
+    (per segment), "wall_ms" (the timed segment's wall time per update, evaluation included)."""
+    trainer = runner.TRAINERS[config.algo].make_train(config)
+    programs = runner.compile_programs(config, trainer, None, seeds)
+    mesh = runner.agent_mesh()
+    keys, hparams = runner.group_inputs(config, train.agent_grid(config, None, seeds), mesh)
+    state = programs.prefill(programs.fresh(keys, hparams), hparams)
+
+    def segment(state, i):
+        state, metrics = programs.run(state, hparams, runner.eval_index(i, mesh))
+        return jax.block_until_ready((state, metrics))[0]
+
+    state = segment(state, 0)  # the first call also loads the program
+    t0 = time.perf_counter()
+    state = segment(state, 1)
+    wall = time.perf_counter() - t0
+    with tempfile.TemporaryDirectory() as folder:
+        with jax.profiler.trace(folder, create_perfetto_trace=True):
+            segment(state, 2)
+        with gzip.open(glob.glob(f"{folder}/**/*.json.gz", recursive=True)[0]) as f:
+            events = json.load(f)["traceEvents"]
+    n = trainer.updates_per_eval
+    return {"updates": n, "wall_ms": wall / n * 1e3, **kernel_table(events, n, top)}
+
+
 def _line(name: str, f: dict) -> str:
     return (f"{name}: {f['agents']} agents in {f['groups']} group(s) of {f['chunk']}; wall {f['wall_s']:.1f} s, "
             f"compile {f['compile_s']:.1f} s, run {f['run_s']:.1f} s, {f['env_steps_per_s']:,.0f} env steps/s summed")
@@ -80,7 +139,7 @@ def _plain(tree):  # figures for JSON: no metrics arrays
 
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="python -m psrl_jax.bench", description=__doc__.split("\n")[0])
-    p.add_argument("what", choices=("scaling", "chunks"))
+    p.add_argument("what", choices=("scaling", "chunks", "profile"))
     p.add_argument("--env", default="cartpole", help=f"one of {', '.join(envs.names())}")
     p.add_argument("--method", default=None)
     p.add_argument("--algo", default=None)
@@ -88,7 +147,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--config", default=None, help="YAML config file (default: configs/<env>.yaml)")
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="override a config key")
     p.add_argument("--grid", action="append", default=[], metavar="KEY=V1,V2,...", help="scaling: the grid")
-    p.add_argument("--seeds", type=int, default=8, help="scaling: seeds per grid point")
+    p.add_argument("--seeds", type=int, default=8, help="scaling: seeds per grid point; profile: agents")
+    p.add_argument("--top", type=int, default=12, help="profile: how many of the largest kernels to list")
     p.add_argument("--memory-factor", type=float, default=2.0, help="chunks: agents' memory / device memory")
     p.add_argument("--json", default=None, metavar="FILE", help="write the figures here")
     return p
@@ -98,11 +158,14 @@ def main(argv=None) -> int:
     a = build_parser().parse_args(argv)
     try:
         train.check_env(a.env)
-        if a.seeds < 1 or a.memory_factor <= 0:
-            raise ConfigError(f"--seeds must be >= 1 and --memory-factor > 0; got {a.seeds}, {a.memory_factor}")
+        if a.seeds < 1 or a.memory_factor <= 0 or a.top < 0:
+            raise ConfigError(f"--seeds must be >= 1, --memory-factor > 0 and --top >= 0; got {a.seeds}, "
+                              f"{a.memory_factor}, {a.top}")
         config = train.config_from_flags(a.env, a.config, parse_overrides(a.set), method=a.method, algo=a.algo,
                                          total_steps=a.total_steps)
         grid = sweep.check_grid(config, sweep.parse_grid(a.grid)) if a.what == "scaling" else None
+        if a.what == "profile" and a.seeds % jax.device_count():
+            raise ConfigError(f"profile: --seeds ({a.seeds}) must split evenly over the {jax.device_count()} devices")
     except ConfigError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
@@ -115,6 +178,17 @@ def main(argv=None) -> int:
         print(_line("grid x seeds", r["grid"]))
         print(f"grid / seeds alone: run time x{r['run_ratio']:.2f}, wall time x{r['wall_ratio']:.2f} "
               f"for x{r['grid']['agents'] / r['base']['agents']:.0f} the agents")
+    elif a.what == "profile":
+        r = profile(config, a.seeds, a.top)
+        print(f"{a.seeds} agents, {r['updates']} updates per segment: {r['wall_ms']:.3f} ms per update (wall, "
+              f"evaluation included)")
+        if r["kernels"]:
+            print(f"device kernels per update: {r['kernels']:.0f}, busy {r['busy_ms']:.3f} ms over a span of "
+                  f"{r['span_ms']:.3f} ms ({r['busy_ms'] / r['span_ms']:.0%})")
+            for k in r["top"]:
+                print(f"  {k['us']:9.1f} us  x{k['calls']:<5.1f} {k['name'][:100]}")
+        else:
+            print("the trace holds no device kernels (a CPU run): wall time only")
     else:
         r = chunks(config, a.memory_factor)
         print(f"{r['agents']} agents of about {r['per_agent_bytes'] / 2**30:.2f} GiB = {r['memory_factor']:.2f} x the "
@@ -128,7 +202,7 @@ def main(argv=None) -> int:
         with open(a.json, "w") as f:
             json.dump({"what": a.what, "device": device, "env": config.env, "total_steps": config.total_steps,
                        **_plain(r)}, f, indent=1)
-    return 0 if a.what == "scaling" or all(r["equal"]) else 1
+    return 0 if a.what != "chunks" or all(r["equal"]) else 1
 
 
 if __name__ == "__main__":

@@ -172,6 +172,20 @@ def agent_hparams(config: Config, agent: dict) -> HParams:
     return HParams.from_config(config, **{n: v for n, v in agent.items() if n != "seed"})
 
 
+def group_inputs(config: Config, agents: list[dict], mesh: Mesh):
+    """A group's PRNG keys (one per agent, from its seed) and stacked hparams, split over the mesh:
+    the arguments of `Programs.fresh`."""
+    hparams = _put(_stack([agent_hparams(config, a) for a in agents]), mesh)
+    keys = jax.random.wrap_key_data(_put(np.stack([jax.random.key_data(jax.random.key(a["seed"]))
+                                                   for a in agents]), mesh))
+    return keys, hparams
+
+
+def eval_index(i: int, mesh: Mesh):
+    """Evaluation i's index, replicated on every device: `Programs.run`'s `start`."""
+    return jax.make_array_from_callback((), NamedSharding(mesh, P()), lambda _: np.int32(i))
+
+
 def _group_size(config: Config, trainer, num_agents: int, chunk, out) -> int:
     """The agents per group: planned on the first run and kept in out/checkpoint/plan.json (by
     `execute`), so that a resume (perhaps on a device with other memory) finds the groups its
@@ -310,10 +324,6 @@ def _execute_groups(config: Config, trainer, agents: list[dict], size: int, out,
     groups = [agents[i: i + size] for i in range(0, len(agents), size)]
     mesh = agent_mesh()
     compiled_ahead = programs is not None
-    replicated = NamedSharding(mesh, P())
-
-    def start(i):  # the first evaluation's index, on every device
-        return jax.make_array_from_callback((), replicated, lambda _: np.int32(i))
 
     like = _state_like(config, trainer, size, mesh)
     all_finite = jax.vmap(lambda p: jnp.all(jnp.stack([jnp.all(jnp.isfinite(x)) for x in jax.tree.leaves(p)])))
@@ -322,9 +332,7 @@ def _execute_groups(config: Config, trainer, agents: list[dict], size: int, out,
     with _StopOnSignal() as stop:
         for g, group in enumerate(groups):
             padded = group + [group[-1]] * (size - len(group))  # one compiled program for every group
-            hparams = _put(_stack([agent_hparams(config, a) for a in padded]), mesh)
-            keys = jax.random.wrap_key_data(_put(np.stack([jax.random.key_data(jax.random.key(a["seed"]))
-                                                           for a in padded]), mesh))
+            keys, hparams = group_inputs(config, padded, mesh)
             folder = Path(out) / "checkpoint" / f"group-{g:03d}" if out is not None else None
             state = None  # frees the last group's buffers before this one's are made: one group in memory at a time
             restored = checkpoint.load_progress(folder, like) if folder is not None else None
@@ -339,7 +347,7 @@ def _execute_groups(config: Config, trainer, agents: list[dict], size: int, out,
             first = done
             t0 = time.perf_counter()
             for i in range(done, config.num_evals):
-                state, m = programs.run(state, hparams, start(i))
+                state, m = programs.run(state, hparams, eval_index(i, mesh))
                 m = _fetch(m)
                 bad = ~np.asarray(_fetch(finite(state.params)))
                 for name, v in m.items():

@@ -1,6 +1,7 @@
 # CartPole-v1 from pixels with DDQN (the paper's algorithm for few discrete actions).
-# 8 seeds, 1M env steps (RESULTS.md): PSRL-0 from 361 to 487 over five runs with lr_decay 1 (every seed
-# reaches 500; one or two fall back by the last evaluation), 354.5 +- 182.9 without; true state 348 to 450.
+# 8 seeds, 1M env steps (RESULTS.md). lr 2.5e-4 decaying to 0 gave PSRL-0 361 to 487 over five runs
+# (every seed reaches 500; one or two fall back by the last evaluation) and the true state 348 to 450;
+# lr 5e-4 decaying to half gave the true state 497.2, 444.3 and 479.2 (40 seeds in three programs).
 algo: ddqn
 image_size: 64
 frame_stack: 4
@@ -10,8 +11,8 @@ num_evals: 20
 eval_envs: 16
 k_max: 4
 beta: 1.0
-lr: 2.5e-4
-lr_decay: 1.0   # the rate falls linearly to 0: holds the policy DDQN otherwise loses late (RESULTS.md)
+lr: 5.0e-4
+lr_decay: 0.5   # the rate falls linearly to half: holds the policy DDQN otherwise loses late (RESULTS.md)
 gamma: 0.99
 max_grad_norm: 10.0
 conv: [[32, 8, 4], [64, 4, 2], [64, 3, 1]]

@@ -1,7 +1,7 @@
 # CartPole-v1 from pixels with DDQN (the paper's algorithm for few discrete actions).
 # 8 seeds, 1M env steps (RESULTS.md). lr 2.5e-4 decaying to 0 gave PSRL-0 361 to 487 over five runs
 # (every seed reaches 500; one or two fall back by the last evaluation) and the true state 348 to 450;
-# lr 5e-4 decaying to half gave the true state 497.2, 444.3 and 479.2 (40 seeds in three programs).
+# lr 5e-4 decaying to half gave the true state 497.2, 444.3, 479.2 and 464.9 (56 seeds in four programs).
 algo: ddqn
 image_size: 64
 frame_stack: 4

@@ -82,11 +82,10 @@ def kernel_table(events: list[dict], updates: int, top: int = 12) -> dict:
     Kernels are the complete ("X") events of processes named for a device ("/device:GPU:0"...), on
     their "Stream" threads where there are such (the others summarise the same time per XLA op
     or module); with none (a CPU run), kernels = 0 and span_ms is NaN."""
-    def named(kind):
-        return {(e["pid"], e.get("tid")) if kind == "thread_name" else e["pid"]: e.get("args", {}).get("name", "")
-                for e in events if e.get("ph") == "M" and e.get("name") == kind}
-
-    processes, threads = named("process_name"), named("thread_name")
+    meta = [e for e in events if e.get("ph") == "M"]
+    processes = {e["pid"]: e.get("args", {}).get("name", "") for e in meta if e.get("name") == "process_name"}
+    threads = {(e["pid"], e.get("tid")): e.get("args", {}).get("name", "") for e in meta
+               if e.get("name") == "thread_name"}
     on_device = [e for e in events if e.get("ph") == "X" and processes.get(e.get("pid"), "").startswith("/device:")]
     streams = [e for e in on_device if threads.get((e["pid"], e.get("tid")), "").startswith("Stream")]
     kernels = streams or on_device

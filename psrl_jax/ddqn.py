@@ -84,9 +84,10 @@ def make_train(config: Config, progress=None):
         run as one, with a leading axis of 2 (fewer, larger kernels): ddqn's online and target
         networks on o', stacked; adqn's target network on o and o', side by side in the batch."""
         if method.asymmetric:
-            both = jax.tree.map(lambda a, b: jnp.concatenate([a, b]), first, second)
-            out = jax.tree.map(lambda v: v.reshape(2, -1, *v.shape[1:]), apply(ts.target_params, both, hp, ph))
-            return {"q_next": out["q"][1], "critic_next": out["critic_q"][1], "critic": out["critic_q"][0]}
+            both = {k: jnp.concatenate([first[k], second[k]]) for k in ("obs", "state")}  # what `apply` reads
+            out = apply(ts.target_params, both, hp, ph)
+            q, critic = (out[k].reshape(2, -1, *out[k].shape[1:]) for k in ("q", "critic_q"))
+            return {"q_next": q[1], "critic_next": critic[1], "critic": critic[0]}
         stacked = jax.tree.map(lambda a, b: jnp.stack([a, b]), ts.params, ts.target_params)
         q = jax.vmap(lambda p: apply(p, second, hp, ph)["q"])(stacked)
         return {"q_next": q[1], "q_next_online": q[0]}

@@ -1,6 +1,7 @@
 # Acrobot-v1 from pixels with DDQN (the paper's algorithm for few discrete actions).
 # From the true state (H200, 8 seeds, RESULTS.md "Seventh session"): this config ends at -80.7 +- 4.5;
-# at 300k env steps and lr 2.5e-4 without decay, -251.6. From pixels PSRL-0 ends at -221.7 +- 141.3 (not solved).
+# at 300k env steps and lr 2.5e-4 without decay, -251.6. From pixels PSRL-0 ends at -86.7 +- 4.8 with
+# beta 100 (the grid, H200, REPRODUCTION.md), against -115.9 +- 10.7 with beta 1 (RESULTS.md, ninth session).
 algo: ddqn
 image_size: 64
 frame_stack: 4
@@ -9,7 +10,7 @@ num_envs: 32
 num_evals: 20
 eval_envs: 16
 k_max: 4
-beta: 1.0
+beta: 100.0   # at 1 the TD gradient swamps g: its state MSE rises to 2.7 as the policy learns (0.16 at 100)
 lr: 1.0e-3
 lr_decay: 1.0   # the rate falls linearly to 0
 gamma: 0.99

@@ -2,6 +2,7 @@
 # 8 seeds, 1M env steps (RESULTS.md). lr 2.5e-4 decaying to 0 gave PSRL-0 361 to 487 over five runs
 # (every seed reaches 500; one or two fall back by the last evaluation) and the true state 348 to 450;
 # lr 5e-4 decaying to half gave the true state 497.2, 444.3, 479.2 and 464.9 (56 seeds in four programs).
+# Keeping 1,000 terminal transitions apart gave the true state 500.0 on 32 of 32 seeds (tenth session, CPU).
 algo: ddqn
 image_size: 64
 frame_stack: 4
@@ -20,6 +21,7 @@ hidden: 256
 cnn_dtype: bfloat16   # the CNN on tensor cores; float32 parameters and heads (BENCHMARKS.md)
 state_scale: [1.0, 1.5, 0.1, 1.5]   # x, x_dot, theta, theta_dot: g predicts s / state_scale
 buffer_size: 50000
+keep_terminal: 1000   # the newest failures outlive the buffer: without them the agents that stop failing fall back
 batch_size: 128
 learning_starts: 5000
 train_every: 1

@@ -70,6 +70,8 @@ class Config:
     batch_size: int = _field(128, low=1, doc="replay minibatch")
     learning_starts: int = _field(5_000, low=0, doc="env steps before the first update")
     train_every: int = _field(1, low=1, doc="vector env steps between gradient steps")
+    keep_terminal: int = _field(0, low=0, doc="terminal transitions kept after they leave the replay buffer "
+                                "(its newest ones, sampled with the rest; at least num_envs, or 0: none)")
     huber_delta: float = _field(0.0, low=0.0, doc="TD errors beyond this are penalised linearly (Huber); 0: squared")
     target_every: int = _field(1_000, low=1, doc="env steps between target-network copies")
     eps_start: float = _field(1.0, low=0.0, high=1.0, doc="initial exploration rate")
@@ -245,6 +247,9 @@ def validate(config: Config) -> None:
         if config.buffer_size < (config.frame_stack + 1) * config.num_envs:
             raise ConfigError(f"buffer_size ({config.buffer_size}) must be >= (frame_stack + 1) x num_envs = "
                               f"{(config.frame_stack + 1) * config.num_envs}, so a stack and its successor fit")
+        if 0 < config.keep_terminal < config.num_envs:
+            raise ConfigError(f"keep_terminal ({config.keep_terminal}) must be 0 or >= num_envs ({config.num_envs}): "
+                              "one vector step may end every env's episode")
         if config.learning_starts < 2 * config.num_envs:
             raise ConfigError(f"learning_starts ({config.learning_starts}) must be >= 2 x num_envs = "
                               f"{2 * config.num_envs}: two vector steps before the first sample")

@@ -46,7 +46,8 @@ def make_train(config: Config, progress=None):
     net = QNetwork(torso, num_actions)
     E = config.num_envs
     sizes = budget(config)
-    buffer = make_replay(config.buffer_size, E, config.batch_size, config.frame_stack if method.pixels else None)
+    buffer = make_replay(config.buffer_size, E, config.batch_size, config.frame_stack if method.pixels else None,
+                         config.keep_terminal)
 
     def optimizer(hp, env_steps):
         lr = hp.learning_rate(env_steps / config.total_steps)

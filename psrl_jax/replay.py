@@ -11,6 +11,12 @@ Pure functions over a NamedTuple state, in the style of flashbax: `make_replay(.
 `Replay(init, add, sample)`. Each of E envs writes one transition per vector step into its
 column of a circular time axis of C = capacity // E slots; `sample` draws uniformly among the
 transitions whose stack and successor are both in the buffer.
+
+With `keep_terminal` = R > 0 the buffer also keeps its R newest terminal transitions (o_t
+whole, as a stack) in a second, circular store that the time axis does not overwrite, and
+samples uniformly over the union of both stores. An agent that has stopped failing keeps
+replaying how it failed: without them DDQN's targets on CartPole all approach 1 / (1 - gamma),
+the actions' values merge, and a policy that held 500 falls back (RESULTS.md).
 """
 
 from __future__ import annotations
@@ -27,7 +33,8 @@ class ReplayState(NamedTuple):
     obs began an episode), both None when obs are not frame stacks; data {field: [C, E, ...]}
     (the other fields, and obs itself when it is not a frame stack); pos int32[] (next slot);
     full bool[] (the axis has wrapped); last_done bool[E] (the last transition added ended
-    its episode)."""
+    its episode); kept {field: [R, ...]} (terminal transitions, "obs" whole), kept_added int32[]
+    (terminal transitions ever added; the next goes to slot kept_added % R); kept is {} when R = 0."""
 
     frames: jax.Array
     first: jax.Array
@@ -35,6 +42,8 @@ class ReplayState(NamedTuple):
     pos: jax.Array
     full: jax.Array
     last_done: jax.Array
+    kept: dict
+    kept_added: jax.Array
 
 
 class Sample(NamedTuple):
@@ -50,18 +59,24 @@ class Replay(NamedTuple):
     sample: Callable  # (state, key) -> Sample of batch_size transitions
 
 
-def make_replay(capacity: int, num_envs: int, batch_size: int, frame_stack: int | None) -> Replay:
+def make_replay(capacity: int, num_envs: int, batch_size: int, frame_stack: int | None,
+                keep_terminal: int = 0) -> Replay:
     """A buffer of `capacity` transitions (per agent) filled by `num_envs` envs at a time.
 
     frame_stack: L when "obs" is a uint8[L, H, W] frame stack (stored as frames), None to store
     obs as it is. Each transition added must have "obs", "terminated" and "truncated"; its obs is
     the one the step acted on, so obs of transition t + 1 is the next observation of t.
+    keep_terminal: R, terminal transitions kept apart (module docstring); at least num_envs, or 0.
+    A kept transition is sampled with itself as its successor: its target must not bootstrap.
     """
     E = num_envs
     C = capacity // num_envs
     L = frame_stack or 1
+    R = keep_terminal
     if C < L + 1:
         raise ValueError(f"capacity {capacity} holds {C} steps of {num_envs} envs; it needs at least {L + 1}")
+    if 0 < R < E:
+        raise ValueError(f"keep_terminal {R} is below num_envs {E}: one vector step may end {E} episodes")
     stacked = frame_stack is not None
 
     def fields(transition: dict) -> dict:
@@ -72,8 +87,20 @@ def make_replay(capacity: int, num_envs: int, batch_size: int, frame_stack: int 
         data = jax.tree.map(lambda v: jnp.zeros((C, E, *jnp.shape(v)), jnp.result_type(v)), fields(example))
         frames = jnp.zeros((C, E, *jnp.shape(example["obs"])[1:]), jnp.uint8) if stacked else None
         first = jnp.zeros((C, E), bool) if stacked else None
+        kept = jax.tree.map(lambda v: jnp.zeros((R, *jnp.shape(v)), jnp.result_type(v)), example) if R else {}
         return ReplayState(frames=frames, first=first, data=data, pos=jnp.int32(0), full=jnp.bool_(False),
-                           last_done=jnp.ones((E,), bool))  # the first obs added began its episode
+                           last_done=jnp.ones((E,), bool),  # the first obs added began its episode
+                           kept=kept, kept_added=jnp.int32(0))
+
+    def keep(state: ReplayState, transition: dict) -> tuple[dict, jax.Array]:
+        """Write the transition's terminal rows to the next slots of `kept` (the others are dropped)."""
+        if not R:
+            return state.kept, state.kept_added
+        term = transition["terminated"]
+        rank = jnp.cumsum(term) - 1  # this step's terminal rows, in order
+        slot = jnp.where(term, (state.kept_added + rank) % R, R)  # R: out of range, dropped
+        kept = jax.tree.map(lambda d, v: d.at[slot].set(v, mode="drop"), state.kept, transition)
+        return kept, state.kept_added + jnp.sum(term, dtype=jnp.int32)
 
     def add(state: ReplayState, transition: dict) -> ReplayState:
         chex.assert_shape(transition["terminated"], (E,))
@@ -83,9 +110,11 @@ def make_replay(capacity: int, num_envs: int, batch_size: int, frame_stack: int 
             first = first.at[state.pos].set(state.last_done)
         data = jax.tree.map(lambda d, v: d.at[state.pos].set(v), state.data, fields(transition))
         nxt = state.pos + 1
+        kept, kept_added = keep(state, transition)
         return ReplayState(frames=frames, first=first, data=data,
                            pos=nxt % C, full=state.full | (nxt == C),
-                           last_done=transition["terminated"] | transition["truncated"])
+                           last_done=transition["terminated"] | transition["truncated"],
+                           kept=kept, kept_added=kept_added)
 
     def stacks(state: ReplayState, t, e):
         """Frame stacks of transitions t and t + 1 (int32[B] each, env e): two uint8[B, L, H, W]."""
@@ -115,6 +144,14 @@ def make_replay(capacity: int, num_envs: int, batch_size: int, frame_stack: int 
         second = jax.tree.map(lambda d: d[(t + 1) % C, e], state.data)
         if stacked:
             first["obs"], second["obs"] = stacks(state, t, e)
+        if R:  # each row from `kept` with its share of the union: kept / (kept + count * E)
+            k_kept, k_which = jax.random.split(jax.random.fold_in(key, 1))  # R = 0 draws as before
+            held = jnp.minimum(state.kept_added, R)
+            j = jax.random.randint(k_kept, (batch_size,), 0, jnp.maximum(held, 1))
+            from_kept = jax.random.uniform(k_which, (batch_size,)) * (held + count * E) < held
+            pick = lambda k, v: jnp.where(from_kept.reshape(-1, *[1] * (v.ndim - 1)), k[j], v)
+            first = jax.tree.map(pick, state.kept, first)
+            second = jax.tree.map(pick, state.kept, second)
         return Sample(first, second)
 
     return Replay(init, add, sample)

@@ -161,10 +161,11 @@ def test_groups_that_xla_finds_too_big_are_halved_until_they_fit(tmp_path, monke
 
 
 def test_memory_plan_chunks_and_refuses_what_cannot_fit(monkeypatch):
-    config = make_config("cartpole", overrides={**TINY, "buffer_size": 4000, "total_steps": 8000})
+    config = make_config("cartpole", overrides={**TINY, "buffer_size": 4000, "total_steps": 8000, "keep_terminal": 1000})
     trainer = runner.TRAINERS["ddqn"].make_train(config)
     per_agent = runner.agent_bytes(config, trainer)
-    frames = 4000 * 16 * 16  # the replay buffer keeps one uint8 frame per transition
+    # the replay buffer keeps one uint8 frame per transition, and its kept terminal ones whole (frame_stack 2)
+    frames = 4000 * 16 * 16 + 1000 * 2 * 16 * 16
     assert frames <= per_agent <= 1.5 * frames
     monkeypatch.setattr(runner, "device_memory_bytes", lambda: int(10.5 * per_agent / runner.MEMORY_FRACTION))
     assert runner.plan_chunks(config, trainer, 32, None) == 10

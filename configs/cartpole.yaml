@@ -2,7 +2,7 @@
 # 8 seeds, 1M env steps (RESULTS.md). lr 2.5e-4 decaying to 0 gave PSRL-0 361 to 487 over five runs
 # (every seed reaches 500; one or two fall back by the last evaluation) and the true state 348 to 450;
 # lr 5e-4 decaying to half gave the true state 497.2, 444.3, 479.2 and 464.9 (56 seeds in four programs).
-# Keeping 1,000 terminal transitions apart gave the true state 500.0 on 32 of 32 seeds (tenth session, CPU).
+# Keeping 1,000 terminal transitions apart ended the true state at 500 on 31 of 32 seeds, against 27 (tenth session, CPU).
 algo: ddqn
 image_size: 64
 frame_stack: 4

@@ -15,9 +15,9 @@ from psrl_jax.replay import make_replay
 E, L, C, N = 3, 3, 12, 40  # envs, frames per stack, slots per env, vector steps added
 
 
-@functools.cache  # three tests read the same rollouts; none changes them
+@functools.cache  # the tests read the same rollouts; none changes them
 def _rollout(pixels: bool, steps: int = N):
-    """`steps` (default N) vector steps of CartPole with random actions -> (transitions stacked [N, E, ...], obs [N + 1, E, ...])."""
+    """`steps` vector steps of CartPole with random actions -> (transitions, one dict of [E, ...] per step; obs [steps + 1, E, ...])."""
     env = envs.make("cartpole", image_size=16, frame_stack=L, pixels=pixels)
     obs, state = jax.vmap(env.reset)(jax.random.split(jax.random.key(0), E))
     step = jax.jit(jax.vmap(env.step))
@@ -102,7 +102,7 @@ def test_kept_terminal_transitions_outlive_the_buffer_and_are_sampled_at_their_s
         ids, next_ids = s.first["id"], s.second["id"]
         kept = ids == next_ids  # a kept transition is its own successor; a stored one's is id + E
         assert np.all(kept | (next_ids == ids + E))
-        assert {int(i) for i in ids[kept]} == newest
+        assert {int(x) for x in ids[kept]} == newest
         for b in np.flatnonzero(kept):
             n, e = divmod(int(ids[b]), E)
             np.testing.assert_array_equal(s.first["obs"][b], obs[n, e])

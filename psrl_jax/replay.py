@@ -149,9 +149,10 @@ def make_replay(capacity: int, num_envs: int, batch_size: int, frame_stack: int 
             held = jnp.minimum(state.kept_added, R)
             j = jax.random.randint(k_kept, (batch_size,), 0, jnp.maximum(held, 1))
             from_kept = jax.random.uniform(k_which, (batch_size,)) * (held + count * E) < held
-            pick = lambda k, v: jnp.where(from_kept.reshape(-1, *[1] * (v.ndim - 1)), k[j], v)
-            first = jax.tree.map(pick, state.kept, first)
-            second = jax.tree.map(pick, state.kept, second)
+            taken = jax.tree.map(lambda k: k[j], state.kept)  # a kept row is its own successor: one gather for both
+            pick = lambda k, v: jnp.where(from_kept.reshape(-1, *[1] * (v.ndim - 1)), k, v)
+            first = jax.tree.map(pick, taken, first)
+            second = jax.tree.map(pick, taken, second)
         return Sample(first, second)
 
     return Replay(init, add, sample)

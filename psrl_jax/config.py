@@ -70,8 +70,8 @@ class Config:
     batch_size: int = _field(128, low=1, doc="replay minibatch")
     learning_starts: int = _field(5_000, low=0, doc="env steps before the first update")
     train_every: int = _field(1, low=1, doc="vector env steps between gradient steps")
-    keep_terminal: int = _field(0, low=0, doc="terminal transitions kept after they leave the replay buffer "
-                                "(its newest ones, sampled with the rest; at least num_envs, or 0: none)")
+    keep_terminal: int = _field(0, low=0, doc="newest terminal transitions kept in a store of their own, which the replay "
+                                "buffer does not overwrite (sampled with the rest; at least num_envs, or 0: none)")
     huber_delta: float = _field(0.0, low=0.0, doc="TD errors beyond this are penalised linearly (Huber); 0: squared")
     target_every: int = _field(1_000, low=1, doc="env steps between target-network copies")
     eps_start: float = _field(1.0, low=0.0, high=1.0, doc="initial exploration rate")

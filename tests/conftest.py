@@ -1,7 +1,7 @@
 """One XLA compilation cache for the whole test session, so that a program two tests build alike
 (the same tiny config through the CLI, the trainer, a rerun, a child process) is compiled once.
 It starts empty each session and is deleted after it: nothing carries between runs. It saved
-about a seventh of the suite's time on a 2-core CPU (BENCHMARKS.md)."""
+about a fifth of the suite's time on a 2-core CPU (BENCHMARKS.md)."""
 
 from __future__ import annotations
 
@@ -11,15 +11,15 @@ import tempfile
 
 import jax
 
-_SETTINGS = {"jax_compilation_cache_dir": None,  # set per session below
-             "jax_persistent_cache_min_compile_time_secs": 0.0,  # the tiny programs too
-             "jax_persistent_cache_min_entry_size_bytes": -1}
 _CACHE: list[str] = []
 
 
 def pytest_configure(config):
     _CACHE.append(tempfile.mkdtemp(prefix="psrl-jax-xla-cache-"))
-    for name, value in {**_SETTINGS, "jax_compilation_cache_dir": _CACHE[0]}.items():
+    settings = {"jax_compilation_cache_dir": _CACHE[0],
+                "jax_persistent_cache_min_compile_time_secs": 0.0,  # the tiny programs too
+                "jax_persistent_cache_min_entry_size_bytes": -1}
+    for name, value in settings.items():
         jax.config.update(name, value)
         os.environ[name.upper()] = str(value)  # for the tests' child processes
 

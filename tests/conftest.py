@@ -3,9 +3,10 @@
 It starts empty each session and is deleted after it: nothing carries between runs. It saved
 about a fifth of the suite's time on a 2-core CPU (BENCHMARKS.md).
 
-The session also compiles with LLVM's lowest optimisation level: the test programs are tiny,
-so compiling costs more than running, and this took the suite from 12m47s to 7m57s there.
-Users' runs keep XLA's default."""
+The session also compiles with LLVM's optimisation level 1 (XLA's default is 2): the test
+programs are tiny, so compiling costs more than running. It took the suite from 12m47s to
+10m01s there. Level 0 was faster still, but changed one sharded agent's rounding. Users' runs
+keep XLA's default."""
 
 from __future__ import annotations
 
@@ -19,8 +20,8 @@ _CACHE: list[str] = []
 
 
 def pytest_configure(config):
-    # LLVM's cheapest code generation: the tiny programs here take longer to compile than to run.
-    os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "") + " --xla_backend_optimization_level=0").strip()
+    # cheaper code generation: the tiny programs here take longer to compile than to run
+    os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "") + " --xla_backend_optimization_level=1").strip()
     _CACHE.append(tempfile.mkdtemp(prefix="psrl-jax-xla-cache-"))
     settings = {"jax_compilation_cache_dir": _CACHE[0],
                 "jax_persistent_cache_min_compile_time_secs": 0.0,  # the tiny programs too

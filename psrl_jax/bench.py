@@ -103,7 +103,7 @@ def profile(config, seeds: int, top: int) -> dict:
     """One segment of `seeds` agents timed, one traced -> kernel_table's figures, with "updates"
     (per segment), "wall_ms" (the timed segment's wall time per update, evaluation included)."""
     trainer = runner.TRAINERS[config.algo].make_train(config)
-    programs = runner.compile_programs(config, trainer, None, seeds)
+    programs = runner.compile_programs(config, trainer, seeds)
     mesh = runner.agent_mesh()
     keys, hparams = runner.group_inputs(config, train.agent_grid(config, None, seeds), mesh)
     state = programs.prefill(programs.fresh(keys, hparams), hparams)

@@ -50,7 +50,9 @@ def make_loop(init: Callable, update: Callable, updates_per_eval: int, policy: C
     policy as Trainer.policy; episodes(act, key) -> metrics (evaluate.make_evaluate). Between evaluations `updates_per_eval` updates
     run in a `lax.scan`; their metrics are averaged and "train_return" is the mean return of
     the training episodes that ended (NaN if none). progress(i, metrics) is called on the host
-    after evaluation i (once per agent under vmap).
+    after evaluation i (once per agent under vmap), through `jax.debug.callback`: for a whole
+    training run as one program. The runner passes none and reports between its calls, since
+    JAX's persistent cache keeps no program with a host callback.
     """
 
     def init_state(key, hparams):

@@ -23,6 +23,8 @@ files (so a rerun that trains nothing writes them again), writes:
     out/report.md                   the paper's claims env by env, each with our numbers and
                                     a verdict computed from them
     out/timing.json                 wall, compile and run time per cell and per env
+    out/xla-cache/                  the compiled programs, which a rerun on the same machine loads
+                                    (runner.keep_compiled; safe to delete)
 Figures and rows cover every env folder under out, not only the envs of this invocation.
 """
 
@@ -123,18 +125,18 @@ def save_timing(out: Path, timing: dict) -> None:
 
 
 class CompileAhead:
-    """train.prepare of a cell in a daemon thread, so that it compiles while the cell before it
+    """runner.prepare of a cell in a daemon thread, so that it compiles while the cell before it
     trains (and an interrupt does not wait for it). programs() -> runner.Programs, or None if
     compiling failed: execute then compiles again and reports the error itself."""
 
-    def __init__(self, cell: Cell, folder: Path, agents: list[dict], progress: bool):
+    def __init__(self, cell: Cell, folder: Path, agents: list[dict]):
         self._programs = None
-        self._thread = threading.Thread(target=self._compile, args=(cell, folder, agents, progress), daemon=True)
+        self._thread = threading.Thread(target=self._compile, args=(cell, folder, agents), daemon=True)
         self._thread.start()
 
-    def _compile(self, cell, folder, agents, progress):
+    def _compile(self, cell, folder, agents):
         try:
-            self._programs = train.prepare(cell.config, agents, folder, progress)
+            self._programs = runner.prepare(cell.config, agents, folder)
         except Exception:  # noqa: BLE001 - any failure is met again, and reported, by execute
             self._programs = None
 
@@ -145,7 +147,7 @@ class CompileAhead:
 
 def run_cell(cell: Cell, folder: Path, agents: list[dict], progress: bool, programs=None) -> dict:
     """Train one cell, or resume it from its checkpoints, and write its run folder; programs: its
-    train.prepare, compiled earlier. -> train.execute's result."""
+    runner.prepare, compiled earlier. -> train.execute's result."""
     if not (folder / "run.json").is_file():
         train.write_spec(folder, cell.config, agents, None)
     result = train.execute(cell.config, agents, folder, progress, None, programs)
@@ -215,7 +217,7 @@ def run(env_names: list[str], seeds: int, out: str | Path, overrides: dict | Non
             programs = ahead.pop(folder).programs() if folder in ahead else None
             if folder in following:
                 after, after_cell, after_agents = following[folder]
-                ahead[after] = CompileAhead(after_cell, after, after_agents, progress)
+                ahead[after] = CompileAhead(after_cell, after, after_agents)
             try:
                 result = run_cell(cell, folder, agents, progress, programs)
                 record.update({"status": "resumed" if resumed else "trained",
@@ -675,7 +677,8 @@ def main(argv=None) -> int:
         if a.total_steps is not None:
             overrides["total_steps"] = a.total_steps
         t0 = time.perf_counter()
-        run(names, a.seeds, a.out, overrides, not a.no_progress)
+        with runner.keep_compiled(Path(a.out) / "xla-cache"):
+            run(names, a.seeds, a.out, overrides, not a.no_progress)
     except ConfigError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2

@@ -15,6 +15,7 @@ the same code with a mesh of one.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import signal
@@ -27,6 +28,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 from jax.experimental import multihost_utils
+from jax.experimental.compilation_cache import compilation_cache
 from jax.sharding import Mesh, NamedSharding, PartitionSpec as P
 
 from psrl_jax import checkpoint, ddqn, ppo
@@ -81,6 +83,24 @@ class _StopOnSignal:
     def __exit__(self, *exc):
         for s, handler in self._previous.items():
             signal.signal(s, handler)
+
+
+@contextlib.contextmanager
+def keep_compiled(folder: str | Path):
+    """While active, compiled programs are kept in `folder` (JAX's persistent compilation
+    cache), so that a rerun on the same machine and jax, resuming an interrupted run, loads
+    them instead of compiling again (on a GPU compiling a grid's cells takes minutes). A cache
+    the user chose (JAX_COMPILATION_CACHE_DIR, jax.config) wins and is left as it is."""
+    if jax.config.jax_compilation_cache_dir:
+        yield
+        return
+    compilation_cache.set_cache_dir(str(folder))
+    compilation_cache.reset_cache()  # the cache is set up at the first compile: again, with the folder
+    try:
+        yield
+    finally:
+        jax.config.update("jax_compilation_cache_dir", None)
+        compilation_cache.reset_cache()
 
 
 def device_memory_bytes() -> int:
@@ -211,7 +231,6 @@ class Programs(NamedTuple):
     """A run's programs, compiled for groups of `size` agents (see `compile_programs`)."""
 
     trainer: Any  # loop.Trainer
-    progress: Any  # what the trainer's in-scan callback calls (execute's `progress`)
     size: int
     fresh: Any  # jax.stages.Compiled: (keys, hparams) -> TrainState
     prefill: Any  # (TrainState, hparams) -> TrainState, the state donated
@@ -248,7 +267,7 @@ def _state_like(config: Config, trainer, size: int, mesh: Mesh):
     return _like(jax.eval_shape(jax.vmap(trainer.fresh), *_group_inputs(config, size, mesh)), mesh)
 
 
-def compile_programs(config: Config, trainer, progress, size: int) -> Programs:
+def compile_programs(config: Config, trainer, size: int) -> Programs:
     """Compile `trainer`'s programs for groups of `size` agents from shapes alone: nothing runs
     and no state is allocated, so this can run (in another thread) while another run trains."""
     t0 = time.perf_counter()
@@ -259,14 +278,14 @@ def compile_programs(config: Config, trainer, progress, size: int) -> Programs:
     start = jax.ShapeDtypeStruct((), jnp.int32, sharding=NamedSharding(mesh, P()))
     programs = (fresh.lower(keys, hparams).compile(), prefill.lower(state, hparams).compile(),
                 run.lower(state, hparams, start).compile())
-    return Programs(trainer, progress, size, *programs, time.perf_counter() - t0)
+    return Programs(trainer, size, *programs, time.perf_counter() - t0)
 
 
-def prepare(config: Config, agents: list[dict], out=None, progress=None, chunk=None) -> Programs:
+def prepare(config: Config, agents: list[dict], out=None, chunk=None) -> Programs:
     """The programs `execute` with the same arguments would compile, compiled now; give them to
     it as `programs` (the reproduction harness compiles the next cell while one trains)."""
-    trainer = TRAINERS[config.algo].make_train(config, progress)
-    return compile_programs(config, trainer, progress, _group_size(config, trainer, len(agents), chunk, out))
+    trainer = TRAINERS[config.algo].make_train(config)
+    return compile_programs(config, trainer, _group_size(config, trainer, len(agents), chunk, out))
 
 
 def execute(config: Config, agents: list[dict], out: str | Path | None = None, progress=None,
@@ -276,16 +295,18 @@ def execute(config: Config, agents: list[dict], out: str | Path | None = None, p
     compiling and checkpointing), checkpoint_s, steps_run (env steps this call ran, summed over agents),
     groups, chunk, compiled_ahead).
 
-    programs: `prepare(config, agents, out, progress, chunk)` with the same arguments, compiled
+    programs: `prepare(config, agents, out, chunk)` with the same arguments, compiled
     earlier; used while the groups are of its size (compile_s is then the time it took there).
     With `out`, checkpoints go to out/checkpoint/group-NNN/ and a rerun with the same `out`
-    resumes from them. progress(i, metrics) is forwarded to the in-scan callback; its method
-    `start(group, num_agents, evals_done)` is called, if it has one, before each group.
+    resumes from them. progress, if given, is told of the run on the host, between the program's
+    calls: progress.start(group, evals_done) before each group and progress.update(metrics)
+    after each of its evaluations (metrics [agents, 1, ...] of the group's agents). The programs hold no host callback, so JAX's persistent cache can keep them
+    (keep_compiled).
     The group size is planned from an estimate; when XLA finds a group too big for the device
     after all (its compiled program holds more than the state), groups of half the size are
     tried, as long as no checkpoint has fixed the plan and `chunk` was not given.
     """
-    trainer = programs.trainer if programs is not None else TRAINERS[config.algo].make_train(config, progress)
+    trainer = programs.trainer if programs is not None else TRAINERS[config.algo].make_train(config)
     size = _group_size(config, trainer, len(agents), chunk, out)
     _write_plan(out, size)
     while True:
@@ -338,11 +359,11 @@ def _execute_groups(config: Config, trainer, agents: list[dict], size: int, out,
             restored = checkpoint.load_progress(folder, like) if folder is not None else None
             state, metrics, done = restored if restored else (None, {}, 0)
             if programs is None and done < config.num_evals:
-                programs = compile_programs(config, trainer, progress, size)
+                programs = compile_programs(config, trainer, size)
             if restored is None:
                 state = programs.prefill(programs.fresh(keys, hparams), hparams)  # two programs: see Trainer
-            if hasattr(progress, "start"):
-                progress.start(g, len(padded), done)
+            if progress is not None:
+                progress.start(g, done)
             collected = [metrics] if metrics else []
             first = done
             t0 = time.perf_counter()
@@ -361,6 +382,8 @@ def _execute_groups(config: Config, trainer, agents: list[dict], size: int, out,
                         + (f"; the last good checkpoint is in {folder}"
                            if folder is not None and (folder / "progress.json").exists() else ""))
                 collected.append(m)
+                if progress is not None:
+                    progress.update({k: v[: len(group)] for k, v in m.items()})
                 done = i + 1
                 if folder is not None and (done % every == 0 or done == config.num_evals or stop.requested):
                     t_save = time.perf_counter()

@@ -31,30 +31,28 @@ from psrl_jax.config import ConfigError, Config, load_yaml, make_config, parse_o
 from psrl_jax.methods import METHODS
 
 class Progress:
-    """Host side of the in-scan callback: a bar that advances when every agent has reported."""
+    """The progress bar of a run: the runner calls `start` before each group of agents and
+    `update` after each of its evaluations (runner.execute)."""
 
     def __init__(self, num_evals: int, enabled: bool = True):
         self.num_evals = num_evals
         self.enabled = enabled
         self.bar = None
 
-    def start(self, group: int, num_agents: int, evals_done: int):
+    def start(self, group: int, evals_done: int):
         """Called before each group of agents (several when the grid is chunked)."""
         if self.bar is None:
             self.bar = tqdm(total=self.num_evals, unit="eval", disable=not self.enabled, dynamic_ncols=True)
         self.bar.reset(self.num_evals)
         self.bar.set_description(f"group {group}" if group else None)
         self.bar.update(evals_done)
-        self.num_agents, self.reports = num_agents, defaultdict(list)
 
-    def __call__(self, i, metrics):
-        reports = self.reports[int(i)]
-        reports.append((float(metrics["return"]), int(metrics["env_steps"])))
-        if len(reports) == self.num_agents:
-            returns = [r for r, _ in reports]
-            self.bar.set_postfix_str(f"steps {reports[0][1]:,}  return {np.mean(returns):.1f} "
-                                     f"(min {np.min(returns):.1f}, max {np.max(returns):.1f})")
-            self.bar.update(1)
+    def update(self, metrics: dict):
+        """After an evaluation: metrics name -> [agents, 1, ...] of the group's agents."""
+        returns = metrics["return"][:, -1]
+        self.bar.set_postfix_str(f"steps {int(metrics['env_steps'][0, -1]):,}  return {np.mean(returns):.1f} "
+                                 f"(min {np.min(returns):.1f}, max {np.max(returns):.1f})")
+        self.bar.update(1)
 
     def close(self):
         if self.bar is not None:
@@ -94,15 +92,9 @@ def run(config: Config, grid: dict | None = None, seeds: int = 1, base_seed: int
     return execute(config, agent_grid(config, grid, seeds, base_seed), out, progress, chunk)
 
 
-def prepare(config: Config, agents: list[dict], out=None, progress: bool = True, chunk=None) -> runner.Programs:
-    """The programs `execute` with the same arguments would compile, compiled now, with the
-    progress bar their callback drives (runner.prepare); hand them to `execute`."""
-    return runner.prepare(config, agents, out, Progress(config.num_evals, progress), chunk)
-
-
 def execute(config: Config, agents: list[dict], out=None, progress: bool = True, chunk=None,
             programs: runner.Programs | None = None) -> dict:
-    bar = programs.progress if programs is not None else Progress(config.num_evals, progress)
+    bar = Progress(config.num_evals, progress)
     try:
         result = runner.execute(config, agents, out, bar, chunk, programs=programs)
     finally:

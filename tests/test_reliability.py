@@ -11,8 +11,10 @@ import time
 from pathlib import Path
 
 import jax
+import jax.numpy as jnp
 import numpy as np
 import pytest
+from jax.experimental.compilation_cache import compilation_cache
 
 from psrl_jax import checkpoint, runner, train
 from psrl_jax.config import make_config
@@ -111,10 +113,22 @@ def test_chunks_equal_the_chunks_run_by_hand(monkeypatch):
         buffers_alive.append(sum(x.shape == shape and x.dtype == np.uint8 for x in jax.live_arrays()))
         return like(tree, mesh)
 
+    class Recorder:  # the progress protocol: told of each group and of each evaluation's metrics
+        calls = []
+
+        def start(self, group, evals_done):
+            self.calls.append(("start", group, evals_done))
+
+        def update(self, metrics):
+            self.calls.append(("update", metrics["return"].shape, *metrics["return"][:, -1].tolist()))
+
     monkeypatch.setattr(runner, "_like", counting_like)
-    chunked = runner.execute(config, agents, chunk=1)
+    chunked = runner.execute(config, agents, progress=Recorder(), chunk=1)
     monkeypatch.undo()
     assert chunked["groups"] == 2
+    returns = chunked["metrics"]["return"]  # [agents, evals]
+    assert Recorder.calls == [("start", 0, 0), ("update", (1, 1), returns[0, 0]), ("update", (1, 1), returns[0, 1]),
+                              ("start", 1, 0), ("update", (1, 1), returns[1, 0]), ("update", (1, 1), returns[1, 1])]
     assert buffers_alive == [0, 0]  # the first group's buffers are freed before the second's exist
     for i, agent in enumerate(agents):
         alone = runner.execute(config, [agent], chunk=1)["metrics"]
@@ -182,3 +196,34 @@ def test_a_checkpoint_of_another_tree_is_refused_naming_what_differs(tmp_path):
     with pytest.raises(checkpoint.Incompatible, match=r"another version.*buffer.*frames.*without --resume"):
         checkpoint.restore(tmp_path / "old", like)
     np.testing.assert_array_equal(checkpoint.restore(tmp_path / "old", {"params": np.zeros(3), "buffer": {"experience": np.ones(2)}})["params"], np.zeros(3))
+
+
+def test_keep_compiled_loads_a_program_compiled_before_and_leaves_a_chosen_cache_alone(tmp_path):
+    """The reproduction's cache: a program compiled inside keep_compiled is written to its folder,
+    and compiled again (JAX's in-memory caches cleared, as in a new process) is loaded from there.
+    The session's own cache (conftest.py, as a user's JAX_COMPILATION_CACHE_DIR) wins."""
+    session = jax.config.jax_compilation_cache_dir
+    hits = []
+    jax.monitoring.register_event_listener(
+        lambda event, **_: hits.append(event) if event == "/jax/compilation_cache/cache_hits" else None)
+
+    def program(x):
+        return jnp.cos(x) * 7.25 + jnp.arange(13.0)
+
+    with runner.keep_compiled(tmp_path / "kept"):  # a cache is chosen: nothing changes
+        assert jax.config.jax_compilation_cache_dir == session
+    assert not (tmp_path / "kept").exists()
+    jax.config.update("jax_compilation_cache_dir", None)  # as a user who chose none
+    compilation_cache.reset_cache()
+    try:
+        with runner.keep_compiled(tmp_path / "kept"):
+            jax.jit(program).lower(1.0).compile()
+            written = list((tmp_path / "kept").glob("jit_program-*"))
+            assert len(written) == 1 and not hits
+            jax.clear_caches()
+            jax.jit(program).lower(1.0).compile()
+            assert len(hits) == 1
+        assert jax.config.jax_compilation_cache_dir is None
+    finally:
+        jax.config.update("jax_compilation_cache_dir", session)
+        compilation_cache.reset_cache()

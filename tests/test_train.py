@@ -108,10 +108,12 @@ def test_lr_decay_scales_adams_first_step_by_hand():
     # 8 envs, 16 steps of prefill, then one update (at 24 env steps) before the only evaluation.
     config = make_config("cartpole", overrides={**TINY_DDQN, "num_envs": 8, "num_evals": 1, "total_steps": 31,
                                                 "lr": 1e-3, "lr_decay": 0.5})
-    trainer = ddqn.make_train(config)
+    reports = []
+    trainer = ddqn.make_train(config, progress=lambda i, m: reports.append((int(i), float(m["env_steps"]))))
     assert trainer.updates_per_eval == 1
     hp = HParams.from_config(config)
     before = trainer.init(jax.random.PRNGKey(0), hp)
     after, _ = trainer.run(before, hp, 0, 1)
+    assert reports == [(0, 24)]  # the in-scan callback reports the evaluation, after 16 + 8 env steps
     step = max(float(np.max(np.abs(a - b))) for a, b in zip(jax.tree.leaves(after.params), jax.tree.leaves(before.params)))
     np.testing.assert_allclose(step, 1e-3 * (1 - 0.5 * 24 / 31), rtol=1e-3)

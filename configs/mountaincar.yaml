@@ -8,7 +8,7 @@ num_envs: 32
 num_evals: 20
 eval_envs: 16
 k_max: 4
-beta: 100.0   # at 1 the TD gradient swamps g: state MSE 0.024, against 0.0008 at 100 (RESULTS.md, ninth session)
+beta: 1000.0   # at 1 the TD gradient swamps g (MSE 0.024 against 0.0008 at 100, ninth session); 1000 gave 1e-4 (fourteenth, RESULTS.md)
 lr: 2.5e-4
 gamma: 0.99
 max_grad_norm: 10.0

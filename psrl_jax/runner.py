@@ -300,8 +300,8 @@ def execute(config: Config, agents: list[dict], out: str | Path | None = None, p
     With `out`, checkpoints go to out/checkpoint/group-NNN/ and a rerun with the same `out`
     resumes from them. progress, if given, is told of the run on the host, between the program's
     calls: progress.start(group, evals_done) before each group and progress.update(metrics)
-    after each of its evaluations (metrics [agents, 1, ...] of the group's agents). The programs hold no host callback, so JAX's persistent cache can keep them
-    (keep_compiled).
+    after each of its evaluations (metrics [agents, 1, ...] of the group's agents). The programs
+    hold no host callback, so JAX's persistent cache can keep them (keep_compiled).
     The group size is planned from an estimate; when XLA finds a group too big for the device
     after all (its compiled program holds more than the state), groups of half the size are
     tried, as long as no checkpoint has fixed the plan and `chunk` was not given.

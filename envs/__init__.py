@@ -5,7 +5,7 @@ its true state.
     env = envs.make("pendulum", pixels=False)   # the true state as observation
     obs, state = env.reset(key)
     obs, state, reward, terminated, truncated, info = env.step(key, state, action)
-    s = env.true_state(state)                   # float32[env.state_size]
+    s = env.true_state(state)                   # float32[env.state_size], entries named by env.state_names
 """
 
 from __future__ import annotations

@@ -21,7 +21,7 @@ LINK1, LINK2, JOINT, GOAL, GROUND = 0.2, 0.45, 0.75, 0.0, 1.0
 
 class Acrobot(GymnaxEnv):
     name = "acrobot"
-    state_size = 6
+    state_names = ("cos t1", "sin t1", "cos t2", "sin t2", "t1_dot", "t2_dot")
 
     def __init__(self):
         super().__init__(GymnaxAcrobot())

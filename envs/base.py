@@ -32,7 +32,7 @@ class Env:
       default_params                          -> params pytree with `max_steps_in_episode`
       reset_state(key, params)                -> env state (with an int `time` field)
       step_state(key, state, action, params)  -> (state, reward f32[], terminated bool[])
-      true_state(state)                       -> float32[state_size]
+      true_state(state)                       -> float32[state_size], its entries named by state_names
       action_space(params), state_bounds(params) -> gymnax spaces / (low, high)
       canvas(size)                            -> render.Canvas
       background(canvas)                      -> float32[H, W] static layers (computed once)
@@ -40,7 +40,11 @@ class Env:
     """
 
     name: str
-    state_size: int
+    state_names: tuple[str, ...]  # what each entry of true_state is, in order
+
+    @property
+    def state_size(self) -> int:
+        return len(self.state_names)
 
     @property
     def default_params(self):
@@ -175,6 +179,7 @@ class PixelEnv:
 
     name = property(lambda self: self.env.name)
     state_size = property(lambda self: self.env.state_size)
+    state_names = property(lambda self: self.env.state_names)
     default_params = property(lambda self: self.env.default_params)
 
     def action_space(self, params=None):

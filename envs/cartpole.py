@@ -22,7 +22,7 @@ CART, POLE, AXLE, TRACK, GROUND = 0.0, 0.63, 0.4, 0.0, 1.0
 
 class CartPole(GymnaxEnv):
     name = "cartpole"
-    state_size = 4
+    state_names = ("x", "x_dot", "theta", "theta_dot")
 
     def __init__(self):
         super().__init__(GymnaxCartPole())

@@ -29,7 +29,7 @@ def slope(x):
 
 class MountainCar(GymnaxEnv):
     name = "mountaincar"
-    state_size = 2
+    state_names = ("position", "velocity")
 
     def __init__(self):
         super().__init__(GymnaxMountainCar())

@@ -19,7 +19,7 @@ ROD, PIVOT, GROUND = 0.0, 0.8, 1.0
 
 class Pendulum(GymnaxEnv):
     name = "pendulum"
-    state_size = 3
+    state_names = ("cos theta", "sin theta", "theta_dot")
 
     def __init__(self):
         super().__init__(GymnaxPendulum())

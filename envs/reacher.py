@@ -116,7 +116,8 @@ class Reacher(Env):
     """True state float32[11], action float32[2], state `ReacherState`."""
 
     name = "reacher"
-    state_size = 11
+    state_names = ("cos q1", "cos q2", "sin q1", "sin q2", "target x", "target y", "q1_dot", "q2_dot",
+                   "tip - target x", "tip - target y", "tip - target z")
 
     def __init__(self):
         self.mj_model = mujoco.MjModel.from_xml_string(MJCF)

@@ -2,10 +2,23 @@
 
 from __future__ import annotations
 
-from typing import Callable
+from typing import Callable, NamedTuple
 
 import jax
 import jax.numpy as jnp
+
+
+class Step(NamedTuple):
+    """One step t of a rollout's B episodes, as `record` sees it: what the policy saw and did,
+    and the reward the step gave. alive is 1 for the episodes still running at t (before the
+    step ends any); the rest are running their next episode, which is not recorded."""
+
+    alive: jax.Array  # f32[B]
+    obs: jax.Array  # [B, ...], the observation before the step
+    s: jax.Array  # f32[B, n], the true state before the step
+    pred: jax.Array  # f32[B, n], the policy's state prediction, in units of s / state_scale
+    action: jax.Array  # [B, ...], the env action taken
+    reward: jax.Array  # f32[B]
 
 
 def make_rollout(env, episodes: int):
@@ -13,9 +26,7 @@ def make_rollout(env, episodes: int):
     it ends (at most the env's episode length); the loop stops when every episode has ended.
 
     policy(obs [B, ...], s f32[B, n]) -> (env action [B, ...], prediction f32[B, n]);
-    record(acc, t, alive f32[B], s f32[B, n], prediction, reward f32[B]) -> acc is called at
-    every step t with the state and prediction before the step and its reward; `alive` is 1
-    for the episodes still running at t (before the step ends any).
+    record(acc, t, step: Step) -> acc is called at every step t.
     """
     max_steps = int(env.default_params.max_steps_in_episode)
 
@@ -28,11 +39,11 @@ def make_rollout(env, episodes: int):
             key, k_env = jax.random.split(key)
             s = jax.vmap(env.true_state)(state)
             action, pred = policy(obs, s)
-            obs, state, reward, terminated, truncated, _ = jax.vmap(env.step)(
+            next_obs, state, reward, terminated, truncated, _ = jax.vmap(env.step)(
                 jax.random.split(k_env, episodes), state, action)
-            acc = record(acc, t, alive, s, pred, reward)
+            acc = record(acc, t, Step(alive, obs, s, pred, action, reward))
             alive = alive * (1.0 - jnp.logical_or(terminated, truncated))
-            return t + 1, key, obs, state, alive, acc
+            return t + 1, key, next_obs, state, alive, acc
 
         def running(carry):  # stop once every episode has ended
             return jnp.logical_and(carry[0] < max_steps, jnp.any(carry[4] > 0))
@@ -56,9 +67,11 @@ def make_evaluate(env, episodes: int, state_scale, has_state_head: bool):
     scale = jnp.asarray(state_scale, jnp.float32)
     rollout = make_rollout(env, episodes)
 
-    def record(acc, t, alive, s, pred, reward):
+    def record(acc, t, step: Step):
         ret, sq_err, steps = acc
-        return ret + alive * reward, sq_err + alive[:, None] * jnp.square(pred * scale - s), steps + alive
+        alive = step.alive
+        return (ret + alive * step.reward, sq_err + alive[:, None] * jnp.square(step.pred * scale - step.s),
+                steps + alive)
 
     def evaluate(policy: Callable, key):
         zeros = jnp.zeros(episodes)

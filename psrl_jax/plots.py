@@ -1,4 +1,4 @@
-"""Learning-curve figures from a run's metrics."""
+"""Figures of a run: learning curves from its metrics, and one episode's state trace."""
 
 from __future__ import annotations
 
@@ -35,6 +35,33 @@ def learning_curves(groups: dict[str, dict], path: str | Path, title: str) -> Pa
         ax.grid(alpha=0.3)
     axes[0][0].legend(fontsize=8)
     fig.suptitle(title)
+    fig.tight_layout()
+    path = Path(path)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def state_trace(s: np.ndarray, g: np.ndarray | None, names: tuple[str, ...], path: str | Path, title: str) -> Path:
+    """One panel per dimension of the true state s f[T, n] against the step, with the state
+    predictor's g f[T, n] (raw units) over it, or s alone where g is None."""
+    n = s.shape[1]
+    cols = min(n, 4)
+    rows = -(-n // cols)
+    fig, axes = plt.subplots(rows, cols, figsize=(3.2 * cols, 2.4 * rows + 0.6), squeeze=False, sharex=True)
+    for j, ax in enumerate(axes.flat):
+        if j >= n:
+            ax.set_visible(False)
+            continue
+        ax.plot(s[:, j], color="black", lw=1.2, label="true state s")
+        if g is not None:
+            ax.plot(g[:, j], color="tab:orange", lw=1.2, ls="--", label="g(o)")
+        ax.set_title(names[j], fontsize=9)
+        ax.grid(alpha=0.3)
+        if j + cols >= n:  # no panel below
+            ax.set_xlabel("step")
+    axes[0][0].legend(fontsize=7)
+    fig.suptitle(title, fontsize=10)
     fig.tight_layout()
     path = Path(path)
     fig.savefig(path, dpi=110)

@@ -50,9 +50,9 @@ def make_collect(config: Config, episodes: int):
     max_steps = int(env.default_params.max_steps_in_episode)
     rollout = make_rollout(env, episodes)
 
-    def record(acc, t, alive, s, pred, reward):
+    def record(acc, t, step):
         g, true, mask = acc
-        return g.at[t].set(pred * scale), true.at[t].set(s), mask.at[t].set(alive)
+        return g.at[t].set(step.pred * scale), true.at[t].set(step.s), mask.at[t].set(step.alive)
 
     def collect(params, hparams, key, actor=None):
         own = policy(params, hparams, config.total_steps)
@@ -93,17 +93,17 @@ def linear_probe(g_fit, s_fit, g_test, s_test) -> float:
     return raw_mse(affine(fit_affine(g_fit, s_fit), g_test), s_test)
 
 
-def restore_params(run_dir: str | Path, agents: list[int]):
-    """The final parameters of `agents` (indices into the run's run.json) from the run's
-    checkpoints, with a leading axis [len(agents)]. Only the parameters are read: the rest of
-    a TrainState (DDQN's replay buffer) can be gigabytes per agent."""
+def restore_params(run_dir: str | Path, agents: list[int], part: str = "params"):
+    """The final parameters (or another TrainState entry, `part`) of `agents` (indices into the
+    run's run.json) from the run's checkpoints, with a leading axis [len(agents)]. Only that
+    entry is read: the rest of a TrainState (DDQN's replay buffer) can be gigabytes per agent."""
     run_dir = Path(run_dir)
     size = json.loads((run_dir / "summary.json").read_text())["chunk"]  # agents per group, as the runner split them
     groups = {}
     for g in sorted({i // size for i in agents}):
         folder = run_dir / "checkpoint" / f"group-{g:03d}"
         done = json.loads((folder / "progress.json").read_text())["evals_done"]
-        groups[g] = checkpoint.restore_part(folder / f"evals-{done:04d}", "params")
+        groups[g] = checkpoint.restore_part(folder / f"evals-{done:04d}", part)
     chosen = [jax.tree.map(lambda p: p[i % size], groups[i // size]) for i in agents]
     return jax.tree.map(lambda *x: jnp.stack(x), *chosen)
 

@@ -1,0 +1,88 @@
+"""psrl_jax.watch: a trained agent's episode, replayed in Gymnasium's CartPole-v1.
+
+The pixel run takes the arguments of test_reliability's uninterrupted run, so its programs come
+from the session's compilation cache; the true-state run is a small MLP.
+"""
+
+from __future__ import annotations
+
+import json
+
+import gymnasium
+import numpy as np
+import pytest
+from PIL import Image
+
+from psrl_jax import train, watch
+
+TINY = {"image_size": 16, "frame_stack": 2, "conv": [[8, 4, 2]], "hidden": 16, "num_envs": 2, "eval_envs": 2,
+        "buffer_size": 64, "batch_size": 8, "learning_starts": 16, "target_every": 8, "eps_decay_steps": 64,
+        "total_steps": 2000, "num_evals": 8, "checkpoint_every": 1}
+SETS = [f"--set={k}={json.dumps(v)}" for k, v in TINY.items()]
+
+
+@pytest.fixture(scope="module")
+def runs(tmp_path_factory):
+    """-> {method: run folder} of a finished psrl and true-state run, 2 seeds each."""
+    folders = {}
+    for method in ("psrl", "true-state"):
+        out = tmp_path_factory.mktemp("watch") / method
+        assert train.main(["--env", "cartpole", "--method", method, "--seeds", "2", "--no-progress", *SETS,
+                           "--out", str(out)]) == 0
+        folders[method] = out
+    return folders
+
+
+def _replay_in_gymnasium(ep):
+    """Step Gymnasium's CartPole-v1 from each recorded state with the recorded action: the next
+    recorded state, the reward and the episode's end must be Gymnasium's."""
+    env = gymnasium.make("CartPole-v1").unwrapped
+    env.reset(seed=0)
+    T = len(ep["s"])
+    for t in range(T):
+        env.state = ep["s"][t].astype(np.float64)
+        obs, reward, terminated, _, _ = env.step(int(ep["action"][t]))
+        assert reward == ep["reward"][t]
+        if t < T - 1:
+            np.testing.assert_allclose(ep["s"][t + 1], obs, rtol=1e-4, atol=1e-5, err_msg=f"step {t}")
+            assert not terminated, f"Gymnasium ended the episode at step {t}, the recording at {T - 1}"
+    assert terminated or T == 500
+
+
+def _gif_ms(path) -> int:
+    gif = Image.open(path)
+    total = 0
+    for i in range(gif.n_frames):
+        gif.seek(i)
+        total += gif.info["duration"]
+    return total
+
+
+@pytest.mark.parametrize("method", ["psrl", "true-state"])
+def test_the_watched_episode_is_a_cartpole_episode_and_every_file_is_written(runs, method, capsys):
+    out = runs[method] / "seen"
+    assert watch.main([str(runs[method]), "--agent", "1", "0", "--seed", "3", "--out", str(out)]) == 0
+    printed = capsys.readouterr().out
+    for agent in (0, 1):
+        stem = out / f"agent-{agent:03d}"
+        with np.load(stem.with_suffix(".npz")) as data:
+            ep = {k: data[k] for k in data.files}
+        T = len(ep["s"])
+        assert T >= 8 and ep["frames"].shape == (T, 16, 16) and ep["g"].shape == (T, 4)
+        _replay_in_gymnasium(ep)
+        assert f"agent {agent}: return {T:g} in {T} steps" in printed
+        assert _gif_ms(stem.with_suffix(".gif")) == 40 * T  # PIL merges repeated frames, adding their times
+        assert len({f.tobytes() for f in ep["frames"]}) > T // 2  # the frames move
+        assert Image.open(stem.with_suffix(".png")).size[0] > 0
+        assert np.isfinite(ep["g"]).all() == (method == "psrl")  # only PSRL has a state predictor
+    assert ("MSE of g" in printed) == (method == "psrl")
+
+
+def test_bad_input_gets_one_line_that_names_the_problem(runs, tmp_path, capsys):
+    cases = [([str(tmp_path)], "holds no run"),
+             ([str(runs["psrl"]), "--agent", "2"], "it has agents 0 to 1"),
+             ([str(runs["psrl"]), "--scale", "0"], "--scale must be >= 1")]
+    for args, message in cases:
+        assert watch.main(args) == 2
+        err = capsys.readouterr().err
+        assert message in err and err.count("\n") == 1, err

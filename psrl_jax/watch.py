@@ -1,5 +1,7 @@
-"""Watch trained agents: one episode of each one's evaluation policy, as the agent saw it, and
-its state predictor g(o) against the true state s along the way.
+"""Watch trained agents: one episode each, as the agent saw it, with g(o) against s.
+
+Each agent plays one episode of its evaluation policy; its frames are shown as the agent saw
+them, and its state predictor g(o) is plotted against the true state s along the way.
 
     python -m psrl_jax.watch runs/make-train                      # agent 0 of the run
     python -m psrl_jax.watch runs/cartpole --agent 0 3 --seed 1 --out runs/cartpole/watch
@@ -19,7 +21,6 @@ the frames of the same env.
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 from pathlib import Path
 

@@ -11,6 +11,15 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 
+def save(fig, path: str | Path) -> Path:
+    """Lay out `fig`, write it to `path` as every figure of psrl-jax is written, and close it."""
+    fig.tight_layout()
+    path = Path(path)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
 def learning_curves(groups: dict[str, dict], path: str | Path, title: str) -> Path:
     """One line per group (mean over seeds) with a band of +- one std, against env steps.
 
@@ -35,11 +44,7 @@ def learning_curves(groups: dict[str, dict], path: str | Path, title: str) -> Pa
         ax.grid(alpha=0.3)
     axes[0][0].legend(fontsize=8)
     fig.suptitle(title)
-    fig.tight_layout()
-    path = Path(path)
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return save(fig, path)
 
 
 def state_trace(s: np.ndarray, g: np.ndarray | None, names: tuple[str, ...], path: str | Path, title: str) -> Path:
@@ -62,8 +67,4 @@ def state_trace(s: np.ndarray, g: np.ndarray | None, names: tuple[str, ...], pat
             ax.set_xlabel("step")
     axes[0][0].legend(fontsize=7)
     fig.suptitle(title, fontsize=10)
-    fig.tight_layout()
-    path = Path(path)
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return save(fig, path)

@@ -46,7 +46,7 @@ import numpy as np
 import yaml
 
 import envs
-from psrl_jax import probe, runner, train
+from psrl_jax import plots, probe, runner, train
 from psrl_jax.config import DEFAULT_ALGO, Config, ConfigError, make_config, parse_overrides, to_dict
 
 matplotlib.use("Agg")
@@ -337,10 +337,7 @@ def plot_figure(rows: list[dict], figure: str, path: Path, title: str) -> Path:
             if drawn:
                 ax.legend(fontsize=6, ncol=2 if len(drawn) > 5 else 1)
     fig.suptitle(title)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return plots.save(fig, path)
 
 
 def write_figures(data: dict[str, dict], out: Path) -> list[Path]:

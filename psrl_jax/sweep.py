@@ -37,7 +37,7 @@ import numpy as np
 import yaml
 from jax.interpreters import partial_eval as pe
 
-from psrl_jax import runner, train
+from psrl_jax import plots, runner, train
 from psrl_jax.config import FIELDS, Config, ConfigError, HParams, make_config, parse_overrides, to_dict
 
 matplotlib.use("Agg")
@@ -189,11 +189,7 @@ def plot_sweep(grid: dict, ranking: list[dict], path: str | Path, title: str) ->
         if len(ranking) > BARS:
             title += f" (best {BARS} of {len(ranking)} points)"
     ax.set_title(title, fontsize=10)
-    fig.tight_layout()
-    path = Path(path)
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return plots.save(fig, path)
 
 
 def prepare(out: Path, config: Config, grid: dict, agents: list[dict], chunk) -> None:

@@ -13,8 +13,9 @@ $(STAMP): pyproject.toml
 	$(BIN)/pip install -q -e ".[dev]"
 	rm -f $(VENV)/.installed-* && touch $@
 
+# one worker per core (pytest-xdist); each test file stays in one worker, so its fixtures build once
 test: setup
-	$(BIN)/python -m pytest
+	$(BIN)/python -m pytest -n auto --dist loadfile
 
 # CartPole from 36x36 pixels, PSRL-0, 8 seeds in one program: 4 to 6 minutes on 2 CPU cores.
 train: setup

@@ -1,7 +1,8 @@
 """One XLA compilation cache for the whole test session, so that a program two tests build alike
 (the same tiny config through the CLI, the trainer, a rerun, a child process) is compiled once.
 It starts empty each session and is deleted after it: nothing carries between runs. It saved
-about a fifth of the suite's time on a 2-core CPU (BENCHMARKS.md).
+about a fifth of the suite's time on a 2-core CPU (BENCHMARKS.md). `make test`'s pytest-xdist
+workers share it, and the flags below, with the process that starts them.
 
 The session also compiles with LLVM's optimisation level 1 (XLA's default is 2): the test
 programs are tiny, so compiling costs more than running. It took the suite from 12m47s to
@@ -20,10 +21,13 @@ _CACHE: list[str] = []
 
 
 def pytest_configure(config):
-    # cheaper code generation: the tiny programs here take longer to compile than to run
-    os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "") + " --xla_backend_optimization_level=1").strip()
-    _CACHE.append(tempfile.mkdtemp(prefix="psrl-jax-xla-cache-"))
-    settings = {"jax_compilation_cache_dir": _CACHE[0],
+    # pytest-xdist's workers inherit the controller's environment: they share its cache and flags
+    if "PSRL_JAX_TEST_CACHE" not in os.environ:
+        os.environ["PSRL_JAX_TEST_CACHE"] = tempfile.mkdtemp(prefix="psrl-jax-xla-cache-")
+        _CACHE.append(os.environ["PSRL_JAX_TEST_CACHE"])  # this process made it, so it deletes it
+        # cheaper code generation: the tiny programs here take longer to compile than to run
+        os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "") + " --xla_backend_optimization_level=1").strip()
+    settings = {"jax_compilation_cache_dir": os.environ["PSRL_JAX_TEST_CACHE"],
                 "jax_persistent_cache_min_compile_time_secs": 0.0,  # the tiny programs too
                 "jax_persistent_cache_min_entry_size_bytes": -1}
     for name, value in settings.items():

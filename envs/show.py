@@ -57,8 +57,9 @@ def contact_sheet(tiles: np.ndarray, labels: list[str], scale: int, cols: int) -
     return sheet
 
 
-def write_gif(frames: np.ndarray, path: Path, scale: int, ms: int = 50) -> None:
-    big = [Image.fromarray(f).resize((f.shape[1] * scale, f.shape[0] * scale), Image.NEAREST) for f in frames]
+def write_gif(frames: np.ndarray, labels: list[str], path: Path, scale: int, ms: int = 50) -> None:
+    """uint8[T, H, W] frames -> an animated GIF at `ms` per frame, each frame a one-tile contact sheet."""
+    big = [contact_sheet(f[None], [label], scale, 1) for f, label in zip(frames, labels, strict=True)]
     big[0].save(path, save_all=True, append_images=big[1:], duration=ms, loop=0)
 
 
@@ -94,7 +95,7 @@ def main(argv=None) -> int:
     print(f"wrote {out} ({len(frames)} frames, {len(idx)} shown)")
     if a.gif is not None:
         gif = Path(a.gif) if a.gif else out.with_suffix(".gif")
-        write_gif(frames, gif, a.scale)
+        write_gif(frames, [f"t={i}" for i in range(len(frames))], gif, a.scale)
         print(f"wrote {gif}")
     return 0
 

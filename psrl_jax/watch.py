@@ -10,7 +10,8 @@ RUN is a finished run's folder (train's or sweep's --out, or a cell of reproduce
 its checkpoint. The agents (indices into RUN/run.json, as metrics.csv's `agent`) act as the
 evaluation acts, greedy (DDQN) or with the mean action (PPO), from the parameters of their last
 checkpoint. For each, writes to OUT (default RUN/watch):
-- agent-NNN.gif: the newest frame of every observation of the episode, enlarged;
+- agent-NNN.gif: the newest frame of every observation of the episode, enlarged, with the step
+  and the return so far below it;
 - agent-NNN.png: every dimension of s against the step, with g(o) in raw units over it;
 - agent-NNN.npz: frames u8[T, H, W], s f32[T, n], g f32[T, n] (NaN for methods without g),
   action [T, ...], reward f32[T], for the episode's T steps;
@@ -112,7 +113,8 @@ def watch(run_dir: str | Path, agents: list[int], seed: int = 0, out: str | Path
         title = f"{config.env} / {config.method}, agent {i} ({label}): return {ret:g} in {steps} steps" + (
             f", MSE of g {mse:.3g}" if has_g else "")
         stem = out / f"agent-{i:03d}"
-        write_gif(ep["frames"], stem.with_suffix(".gif"), scale, ms=40)
+        labels = [f"t={t} return {r:g}" for t, r in enumerate(np.cumsum(ep["reward"]))]
+        write_gif(ep["frames"], labels, stem.with_suffix(".gif"), scale, ms=40)
         plots.state_trace(ep["s"], ep["g"] if has_g else None, names, stem.with_suffix(".png"), title)
         np.savez_compressed(stem.with_suffix(".npz"), **ep)
         rows.append({"agent": i, **agent, "return": ret, "steps": steps, "state_mse": mse,

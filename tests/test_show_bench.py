@@ -20,7 +20,7 @@ def test_show_writes_a_contact_sheet_and_a_gif(tmp_path):
     tile_w, tile_h = 16 * 2 + show.GAP, 16 * 2 + show.LABEL_PX + show.GAP
     assert sheet.size == (4 * tile_w + show.GAP, 3 * tile_h + show.GAP)  # 10 frames: 3 rows of 4
     gif = Image.open(tmp_path / "pendulum.gif")
-    assert gif.n_frames == 10 and gif.size == (32, 32)
+    assert gif.n_frames == 10 and gif.size == (tile_w + show.GAP, tile_h + show.GAP)  # each frame labelled
 
 
 def test_show_all_puts_one_frame_of_each_env_side_by_side(tmp_path):

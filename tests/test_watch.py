@@ -13,6 +13,7 @@ import numpy as np
 import pytest
 from PIL import Image
 
+from envs import show
 from psrl_jax import train, watch
 
 TINY = {"image_size": 16, "frame_stack": 2, "conv": [[8, 4, 2]], "hidden": 16, "num_envs": 2, "eval_envs": 2,
@@ -58,6 +59,12 @@ def _gif_ms(path) -> int:
     return total
 
 
+def _label_strip(gif, i) -> np.ndarray:
+    """The pixels below frame i's enlarged 16 x 16 frame (scale 4), where its label is."""
+    gif.seek(i)
+    return np.asarray(gif.convert("L"))[show.GAP + 16 * 4:]
+
+
 @pytest.mark.parametrize("method", ["psrl", "true-state"])
 def test_the_watched_episode_is_a_cartpole_episode_and_every_file_is_written(runs, method, capsys):
     out = runs[method] / "seen"
@@ -71,7 +78,11 @@ def test_the_watched_episode_is_a_cartpole_episode_and_every_file_is_written(run
         assert T >= 8 and ep["frames"].shape == (T, 16, 16) and ep["g"].shape == (T, 4)
         _replay_in_gymnasium(ep)
         assert f"agent {agent}: return {T:g} in {T} steps" in printed
-        assert _gif_ms(stem.with_suffix(".gif")) == 40 * T  # PIL merges repeated frames, adding their times
+        gif = Image.open(stem.with_suffix(".gif"))
+        assert gif.n_frames == T  # every frame's label differs (PIL merges repeated frames)
+        assert _gif_ms(stem.with_suffix(".gif")) == 40 * T
+        first, last = _label_strip(gif, 0), _label_strip(gif, T - 1)
+        assert first.max() > first.min() and not np.array_equal(first, last)  # text, and not the same text
         assert len({f.tobytes() for f in ep["frames"]}) > T // 2  # the frames move
         assert Image.open(stem.with_suffix(".png")).size[0] > 0
         assert np.isfinite(ep["g"]).all() == (method == "psrl")  # only PSRL has a state predictor

@@ -57,9 +57,8 @@ def make_episode(config: Config):
         return jax.tree.map(lambda a, x: a.at[t].set(x), acc, seen)
 
     def episode(params, hparams, env_steps, key):
-        act = policy(params, hparams, env_steps)
-        if not method.pixels:  # it acts on s
-            act = (lambda pixels_act: lambda obs, s: pixels_act(s, s))(act)
+        own = policy(params, hparams, env_steps)
+        act = own if method.pixels else (lambda obs, s: own(s, s))  # a true-state agent acts on s
         acc = {"alive": jnp.zeros(T), "frames": jnp.zeros((T, config.image_size, config.image_size), jnp.uint8),
                "s": jnp.zeros((T, env.state_size)), "g": jnp.zeros((T, env.state_size)),
                "action": jnp.zeros((T, *space.shape), space.dtype), "reward": jnp.zeros(T)}

@@ -53,6 +53,31 @@ def make_rollout(env, episodes: int):
     return rollout
 
 
+def make_trace(env, episodes: int, read: Callable):
+    """Build trace(policy, key) -> read(step) at every step t of `episodes` fresh episodes,
+    stacked on a leading [T] axis (T the env's episode length), the episodes stepped as
+    make_rollout steps them. read(step: Step) -> a pytree of arrays picks what to keep; rows
+    after the last episode has ended hold zeros, and Step.alive tells the rest apart.
+    """
+    max_steps = int(env.default_params.max_steps_in_episode)
+    rollout = make_rollout(env, episodes)
+
+    def record(acc, t, step: Step):
+        return jax.tree.map(lambda a, x: a.at[t].set(x), acc, read(step))
+
+    def trace(policy: Callable, key):
+        def first_step():  # only its shapes are used: they size the trace
+            obs, state = jax.vmap(env.reset)(jax.random.split(key, episodes))
+            s = jax.vmap(env.true_state)(state)
+            action, pred = policy(obs, s)
+            return read(Step(jnp.ones(episodes), obs, s, pred, action, jnp.zeros(episodes)))
+
+        acc = jax.tree.map(lambda x: jnp.zeros((max_steps, *x.shape), x.dtype), jax.eval_shape(first_step))
+        return rollout(policy, key, acc, record)
+
+    return trace
+
+
 def make_evaluate(env, episodes: int, state_scale, has_state_head: bool):
     """Build evaluate(policy, key) -> metrics for `episodes` fresh episodes.
 

@@ -9,7 +9,7 @@ linear probe of g (least squares from g to s, with a bias), for the paper's Tabl
     probe.linear_probe(g_fit, s_fit, g, s)                     # fit on some episodes, score on others
 
 The rollout (`make_collect`) is a pure, jittable function of one agent's parameters, vmapped
-over agents; it steps episodes with `evaluate.make_rollout`, as the evaluation does, with the greedy
+over agents; it steps episodes with `evaluate.make_trace`, as the evaluation does, with the greedy
 (DDQN) or mean (PPO) action, so with the evaluation's key it sees the evaluation's episodes.
 The fit runs on the host in float64: an unsupervised embedding can be large and nearly
 collinear, which float32 normal equations would not survive.
@@ -27,7 +27,7 @@ import numpy as np
 import envs
 from psrl_jax import checkpoint, runner, train
 from psrl_jax.config import Config
-from psrl_jax.evaluate import make_rollout
+from psrl_jax.evaluate import make_trace
 from psrl_jax.methods import METHODS
 
 
@@ -40,27 +40,18 @@ def make_collect(config: Config, episodes: int):
     """Build collect(params, hparams, key, actor=None) -> {"g": f32[T, episodes, n] (raw units:
     g(o) * state_scale), "s": f32[T, episodes, n], "mask": f32[T, episodes] (1 while the episode
     runs)}, T the env's episode length, with the trainer's evaluation policy at the end of
-    training, stepped as evaluate.make_rollout steps them. g is always this agent's; actor,
+    training, stepped as the evaluation steps them. g is always this agent's; actor,
     the (params, hparams) of another agent of the same config, picks the actions instead of
     this agent's policy, so that two agents' g can be scored on the same episodes."""
     policy = runner.TRAINERS[config.algo].make_train(config).policy
     env = envs.make(config.env, image_size=config.image_size, frame_stack=config.frame_stack,
                     pixels=METHODS[config.method].pixels)
     scale = jnp.asarray(config.state_scale or (1.0,) * env.state_size, jnp.float32)
-    max_steps = int(env.default_params.max_steps_in_episode)
-    rollout = make_rollout(env, episodes)
-
-    def record(acc, t, step):
-        g, true, mask = acc
-        return g.at[t].set(step.pred * scale), true.at[t].set(step.s), mask.at[t].set(step.alive)
+    trace = make_trace(env, episodes, lambda step: {"g": step.pred * scale, "s": step.s, "mask": step.alive})
 
     def collect(params, hparams, key, actor=None):
         own = policy(params, hparams, config.total_steps)
-        act = own if actor is None else _acting_reading(policy(*actor, config.total_steps), own)
-        zeros = jnp.zeros((max_steps, episodes, env.state_size))
-        acc = (zeros, zeros, jnp.zeros((max_steps, episodes)))
-        g, s, mask = rollout(act, key, acc, record)
-        return {"g": g, "s": s, "mask": mask}
+        return trace(own if actor is None else _acting_reading(policy(*actor, config.total_steps), own), key)
 
     return collect
 

@@ -33,7 +33,7 @@ import envs
 from envs.show import write_gif
 from psrl_jax import plots, probe, runner, train
 from psrl_jax.config import Config, ConfigError
-from psrl_jax.evaluate import Step, make_rollout
+from psrl_jax.evaluate import make_trace
 from psrl_jax.methods import METHODS
 
 
@@ -47,22 +47,13 @@ def make_episode(config: Config):
     policy = runner.TRAINERS[config.algo].make_train(config).policy
     env = envs.make(config.env, image_size=config.image_size, frame_stack=config.frame_stack)  # frames to show
     scale = jnp.asarray(config.state_scale or (1.0,) * env.state_size, jnp.float32)
-    T = int(env.default_params.max_steps_in_episode)
-    rollout = make_rollout(env, 1)
-    space = env.action_space(env.default_params)
-
-    def record(acc, t, step: Step):
-        seen = {"alive": step.alive[0], "frames": step.obs[0, -1], "s": step.s[0], "g": step.pred[0] * scale,
-                "action": step.action[0], "reward": step.reward[0]}
-        return jax.tree.map(lambda a, x: a.at[t].set(x), acc, seen)
+    trace = make_trace(env, 1, lambda step: {
+        "alive": step.alive[0], "frames": step.obs[0, -1], "s": step.s[0], "g": step.pred[0] * scale,
+        "action": step.action[0], "reward": step.reward[0]})
 
     def episode(params, hparams, env_steps, key):
         own = policy(params, hparams, env_steps)
-        act = own if method.pixels else (lambda obs, s: own(s, s))  # a true-state agent acts on s
-        acc = {"alive": jnp.zeros(T), "frames": jnp.zeros((T, config.image_size, config.image_size), jnp.uint8),
-               "s": jnp.zeros((T, env.state_size)), "g": jnp.zeros((T, env.state_size)),
-               "action": jnp.zeros((T, *space.shape), space.dtype), "reward": jnp.zeros(T)}
-        return rollout(act, key, acc, record)
+        return trace(own if method.pixels else (lambda obs, s: own(s, s)), key)  # a true-state agent acts on s
 
     return episode
 

@@ -9,7 +9,7 @@ linear probe of g (least squares from g to s, with a bias), for the paper's Tabl
     probe.linear_probe(g_fit, s_fit, g, s)                     # fit on some episodes, score on others
 
 The rollout (`make_collect`) is a pure, jittable function of one agent's parameters, vmapped
-over agents; it steps episodes with `evaluate.make_trace`, as the evaluation does, with the greedy
+over agents; it records episodes with `evaluate.make_trace`, which steps them as the evaluation does, with the greedy
 (DDQN) or mean (PPO) action, so with the evaluation's key it sees the evaluation's episodes.
 The fit runs on the host in float64: an unsupervised embedding can be large and nearly
 collinear, which float32 normal equations would not survive.

@@ -89,6 +89,10 @@ class Config:
     def replace(self, **changes) -> "Config":
         return dataclasses.replace(self, **changes)
 
+    def scale_for(self, state_size: int) -> tuple:
+        """state_scale with its default filled in: 1 for each of the env's `state_size` dims."""
+        return tuple(self.state_scale or (1.0,) * state_size)
+
 
 FIELDS = {f.name: f for f in dataclasses.fields(Config)}
 

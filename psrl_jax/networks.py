@@ -139,7 +139,7 @@ class Torso(nn.Module):
     def from_config(cls, config, method: Method, state_size: int) -> "Torso":
         """The torso a trainer's config describes (its network keys; state_scale defaults to 1)."""
         return cls(method, state_size, config.k_max, config.conv, config.hidden,
-                   tuple(config.state_scale or (1.0,) * state_size), config.cnn_dtype, config.conv_impl)
+                   config.scale_for(state_size), config.cnn_dtype, config.conv_impl)
 
     def scaled(self, s):
         """s f32[..., n] in raw units -> s / state_scale, the units of g."""

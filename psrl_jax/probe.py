@@ -46,7 +46,7 @@ def make_collect(config: Config, episodes: int):
     policy = runner.TRAINERS[config.algo].make_train(config).policy
     env = envs.make(config.env, image_size=config.image_size, frame_stack=config.frame_stack,
                     pixels=METHODS[config.method].pixels)
-    scale = jnp.asarray(config.state_scale or (1.0,) * env.state_size, jnp.float32)
+    scale = jnp.asarray(config.scale_for(env.state_size), jnp.float32)
     trace = make_trace(env, episodes, lambda step: {"g": step.pred * scale, "s": step.s, "mask": step.alive})
 
     def collect(params, hparams, key, actor=None):

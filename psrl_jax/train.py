@@ -172,18 +172,20 @@ def write_outputs(out: Path, config: Config, result, summary) -> None:
         return
     m = result["metrics"]
     scalar = [k for k, v in m.items() if v.ndim == 2 and k != "env_steps"]
-    n = m["state_mse_dims"].shape[-1]
+    state_names = envs.make(config.env, pixels=False).state_names
+    dims = [f"state_mse_{d.replace(' ', '_')}" for d in state_names]
     names = hparam_names(result["agents"])
     with open(out / "metrics.csv", "w", newline="") as f:
         w = csv.writer(f)
-        w.writerow(["agent", "seed", *names, "eval", "env_steps", *scalar, *[f"state_mse_{j}" for j in range(n)]])
+        w.writerow(["agent", "seed", *names, "eval", "env_steps", *scalar, *dims])
         for i, a in enumerate(result["agents"]):
             for e in range(m["env_steps"].shape[1]):
                 w.writerow([i, a["seed"], *[a[n] for n in names], e, int(m["env_steps"][i, e]),
                             *[f"{m[k][i, e]:.6g}" for k in scalar], *[f"{v:.6g}" for v in m["state_mse_dims"][i, e]]])
     timing = ("compile_s", "run_s", "env_steps_per_s", "checkpoint_s", "device")
     info = {key: result[key] for key in ("compile_s", "run_s", "env_steps_per_agent", "env_steps_per_s", "checkpoint_s", "groups", "chunk")}
-    info.update(device=jax.devices()[0].device_kind, agents=len(result["agents"]), summary=summary)
+    info.update(device=jax.devices()[0].device_kind, agents=len(result["agents"]), state_names=list(state_names),
+                summary=summary)
     if result["steps_run"] == 0 and (out / "summary.json").exists():  # a finished run opened again: keep its timing
         info.update({k: v for k, v in json.loads((out / "summary.json").read_text()).items() if k in timing})
     (out / "summary.json").write_text(json.dumps(info, indent=1))

@@ -13,11 +13,19 @@ over agents; it records episodes with `evaluate.make_trace`, which steps them as
 (DDQN) or mean (PPO) action, so with the evaluation's key it sees the evaluation's episodes.
 The fit runs on the host in float64: an unsupervised embedding can be large and nearly
 collinear, which float32 normal equations would not survive.
+
+From the shell, how well each agent's g reads each dimension of the state on its own
+held-out episodes (g's MSE, the variance of s, the share of it g explains, and g's correlation
+with s), printed and written to OUT (default RUN/probe-report.json):
+
+    python -m psrl_jax.probe runs/cartpole --agent 0 1 --episodes 32 --seed 0
 """
 
 from __future__ import annotations
 
+import argparse
 import json
+import sys
 from pathlib import Path
 
 import jax
@@ -26,7 +34,7 @@ import numpy as np
 
 import envs
 from psrl_jax import checkpoint, runner, train
-from psrl_jax.config import Config
+from psrl_jax.config import Config, ConfigError
 from psrl_jax.evaluate import make_trace
 from psrl_jax.methods import METHODS
 
@@ -60,6 +68,21 @@ def pairs(data: dict, agent: int) -> tuple[np.ndarray, np.ndarray]:
     """One agent's (g, s) at every step of its episodes: f64[N, n] each (N steps in all)."""
     keep = np.asarray(data["mask"][agent]) > 0
     return (np.asarray(data["g"][agent], np.float64)[keep], np.asarray(data["s"][agent], np.float64)[keep])
+
+
+def dimension_scores(g: np.ndarray, s: np.ndarray) -> dict[str, np.ndarray]:
+    """How well g f[N, n] reads each dimension of s f[N, n] -> f64[n] each: "mse" (raw units),
+    "var" (of s: the MSE of always guessing s's mean), "explained" (1 - mse / var: 1 for a
+    perfect g, 0 for one no better than the mean guess, below 0 for one worse; a biased g
+    scores low however well it tracks s), and "corr" (Pearson's, of g_j with s_j: 1 for a g
+    that tracks s up to an affine map). NaN where s_j (or, for corr, g_j) is constant."""
+    g, s = np.asarray(g, np.float64), np.asarray(s, np.float64)
+    mse, var = np.mean(np.square(g - s), 0), np.var(s, 0)
+    dg, ds = g - g.mean(0), s - s.mean(0)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        explained = np.where(var > 0, 1.0 - mse / var, np.nan)
+        corr = np.sum(dg * ds, 0) / np.sqrt(np.sum(dg * dg, 0) * np.sum(ds * ds, 0))
+    return {"mse": mse, "var": var, "explained": explained, "corr": corr}
 
 
 def raw_mse(g: np.ndarray, s: np.ndarray) -> float:
@@ -99,6 +122,23 @@ def restore_params(run_dir: str | Path, agents: list[int], part: str = "params")
     return jax.tree.map(lambda *x: jnp.stack(x), *chosen)
 
 
+def check_run(run_dir: Path, agents: list[int]) -> tuple[Config, list[dict]]:
+    """-> (config, run.json's agents) of a finished run with checkpoints; ConfigError naming
+    what is missing or which agents exist otherwise."""
+    if not (run_dir / "run.json").is_file():
+        raise ConfigError(f"{run_dir} holds no run (no run.json): give the --out folder of a train or sweep run")
+    if not (run_dir / "summary.json").is_file():
+        raise ConfigError(f"{run_dir} has not finished (no summary.json): finish it with "
+                          f"python -m psrl_jax.train --resume {run_dir}")
+    if not list((run_dir / "checkpoint").glob("group-*/progress.json")):
+        raise ConfigError(f"{run_dir} has no checkpoint to read the agents' parameters from")
+    config, spec, _ = train.load_run(run_dir)
+    bad = [i for i in agents if not 0 <= i < len(spec)]
+    if bad:
+        raise ConfigError(f"no agent {', '.join(map(str, bad))} in {run_dir}: it has agents 0 to {len(spec) - 1}")
+    return config, spec
+
+
 def probe_run(run_dir: str | Path, agents: list[int], episodes: int, seed: int = 0,
               actors: list[int] | None = None) -> list[dict]:
     """Probe `agents` (indices into run.json) of the finished run in run_dir. Each agent rolls
@@ -109,7 +149,9 @@ def probe_run(run_dir: str | Path, agents: list[int], episodes: int, seed: int =
     raw_mse (g(o) against s on the held-out episodes), probe_mse (the linear probe fitted on
     the first episodes, scored on the held-out ones), state_var (the variance of s over the
     held-out steps, mean over dimensions: the MSE of always predicting the mean state, which
-    differs between agents whose policies visit different states), fit_steps, test_steps."""
+    differs between agents whose policies visit different states), fit_steps, test_steps, and
+    per dimension of s (lists, in the order of the env's state_names) the held-out
+    `dimension_scores`: raw_mse_dims, state_var_dims, explained_dims, corr_dims."""
     run_dir = Path(run_dir)
     config, run_agents, _ = train.load_run(run_dir)
     spec = [run_agents[i] for i in agents]
@@ -127,6 +169,79 @@ def probe_run(run_dir: str | Path, agents: list[int], episodes: int, seed: int =
     rows = []
     for i, agent in enumerate(spec):
         (g_fit, s_fit), (g, s) = pairs(fit, i), pairs(test, i)
+        dims = {f"{key}_dims": v.tolist() for key, v in
+                zip(("raw_mse", "state_var", "explained", "corr"), dimension_scores(g, s).values())}
         rows.append({**agent, "raw_mse": raw_mse(g, s), "probe_mse": linear_probe(g_fit, s_fit, g, s),
-                     "state_var": float(np.mean(np.var(s, axis=0))), "fit_steps": len(g_fit), "test_steps": len(g)})
+                     "state_var": float(np.mean(np.var(s, axis=0))), "fit_steps": len(g_fit), "test_steps": len(g),
+                     **dims})
     return rows
+
+
+def report(run_dir: str | Path, agents: list[int] | None = None, episodes: int = 32, seed: int = 0,
+           out: str | Path | None = None) -> dict:
+    """probe_run on `agents` (default: all) of a finished run, written as JSON to `out` (default
+    RUN/probe-report.json) -> {"run", "env", "method", "state_names", "episodes", "seed", "agents":
+    probe_run's rows, each with "agent" (its index) and "label" (its seed and hyperparameters)}. ConfigError for a run that is not finished,
+    an agent it lacks, or a method without g."""
+    run_dir = Path(run_dir)
+    if episodes < 1:
+        raise ConfigError(f"--episodes must be >= 1; got {episodes}")
+    config, spec = check_run(run_dir, agents or [])
+    if not METHODS[config.method].bottleneck:
+        readable = ", ".join(name for name, m in METHODS.items() if m.bottleneck)
+        raise ConfigError(f"{run_dir} trained {config.method} agents, which have no state predictor g to probe; "
+                          f"methods with g: {readable}")
+    agents = list(range(len(spec))) if agents is None else agents
+    rows = probe_run(run_dir, agents, episodes, seed)
+    result = {"run": str(run_dir), "env": config.env, "method": config.method,
+              "state_names": list(envs.make(config.env, pixels=False).state_names), "episodes": episodes,
+              "seed": seed, "agents": [{"agent": i, "label": ", ".join(f"{'K' if k == 'k' else k} {v:g}" for k, v in spec[i].items()),
+                                      **row} for i, row in zip(agents, rows)]}
+    out = Path(out) if out is not None else run_dir / "probe-report.json"
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(json.dumps(result, indent=1))
+    return {**result, "file": str(out)}
+
+
+def format_report(result: dict) -> str:
+    """The report as text: per agent its MSE, probe and variance of s, then a row per dimension."""
+    lines = [f"{result['env']} / {result['method']}: g(o) against s on {result['episodes']} held-out episodes "
+             f"per agent (seed {result['seed']}), raw units"]
+    width = max(9, *map(len, result["state_names"]))
+    for row in result["agents"]:
+        lines += [f"\nagent {row['agent']} ({row['label']}): MSE {row['raw_mse']:.4g} over {row['test_steps']:,} steps, "
+                  f"variance of s {row['state_var']:.4g}, linear probe of g {row['probe_mse']:.4g}",
+                  f"  {'dimension':<{width}} {'MSE':>10} {'var(s)':>10} {'explained':>10} {'corr':>7}"]
+        for j, name in enumerate(result["state_names"]):
+            lines.append(f"  {name:<{width}} {row['raw_mse_dims'][j]:>10.4g} {row['state_var_dims'][j]:>10.4g} "
+                         f"{row['explained_dims'][j]:>10.3f} {row['corr_dims'][j]:>7.3f}")
+    lines.append("\nexplained: 1 - MSE / var(s), the share of s's variance g accounts for (below 0: worse than "
+                 "guessing the mean); corr: g's correlation with s")
+    return "\n".join(lines)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="python -m psrl_jax.probe",
+                                description="How well each agent's g(o) reads each dimension of the true state.")
+    p.add_argument("run", help="a finished run's folder (train's or sweep's --out, a reproduce cell)")
+    p.add_argument("--agent", type=int, nargs="+", default=None, help="agents to probe (metrics.csv's agent; default all)")
+    p.add_argument("--episodes", type=int, default=32, help="held-out episodes per agent (as many again fit the probe)")
+    p.add_argument("--seed", type=int, default=0, help="picks the episodes")
+    p.add_argument("--out", default=None, help="JSON file to write (default: RUN/probe-report.json)")
+    return p
+
+
+def main(argv=None) -> int:
+    a = build_parser().parse_args(argv)
+    try:
+        result = report(a.run, a.agent, a.episodes, a.seed, a.out)
+    except ConfigError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    print(format_report(result))
+    print(f"wrote {result['file']}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

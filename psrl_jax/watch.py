@@ -31,7 +31,7 @@ import numpy as np
 
 import envs
 from envs.show import write_gif
-from psrl_jax import plots, probe, runner, train
+from psrl_jax import plots, probe, runner
 from psrl_jax.config import Config, ConfigError
 from psrl_jax.evaluate import make_trace
 from psrl_jax.methods import METHODS
@@ -58,29 +58,12 @@ def make_episode(config: Config):
     return episode
 
 
-def check_run(run_dir: Path, agents: list[int]) -> tuple[Config, list[dict]]:
-    """-> (config, run.json's agents) of a finished run with checkpoints; ConfigError naming
-    what is missing or which agents exist otherwise."""
-    if not (run_dir / "run.json").is_file():
-        raise ConfigError(f"{run_dir} holds no run (no run.json): give the --out folder of a train or sweep run")
-    if not (run_dir / "summary.json").is_file():
-        raise ConfigError(f"{run_dir} has not finished (no summary.json): finish it with "
-                          f"python -m psrl_jax.train --resume {run_dir}")
-    if not list((run_dir / "checkpoint").glob("group-*/progress.json")):
-        raise ConfigError(f"{run_dir} has no checkpoint to read the agents' parameters from")
-    config, spec, _ = train.load_run(run_dir)
-    bad = [i for i in agents if not 0 <= i < len(spec)]
-    if bad:
-        raise ConfigError(f"no agent {', '.join(map(str, bad))} in {run_dir}: it has agents 0 to {len(spec) - 1}")
-    return config, spec
-
-
 def watch(run_dir: str | Path, agents: list[int], seed: int = 0, out: str | Path | None = None,
           scale: int = 4) -> list[dict]:
     """Write each agent's episode (module docstring) to `out` -> one dict per agent: "agent"
     (its index), its run.json entry, "return", "steps", "state_mse" (NaN without g) and "files"."""
     run_dir = Path(run_dir)
-    config, spec = check_run(run_dir, agents)
+    config, spec = probe.check_run(run_dir, agents)
     out = Path(out) if out is not None else run_dir / "watch"
     out.mkdir(parents=True, exist_ok=True)
     params = probe.restore_params(run_dir, agents)

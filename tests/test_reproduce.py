@@ -173,6 +173,18 @@ def test_the_linear_probe_against_a_hand_fit():
     assert held_out > 0.01  # the sine is not affine: a real residual
 
 
+def test_the_scores_per_dimension_against_a_hand_computation():
+    s = np.array([[0.0, 0.0, 1.0], [1.0, 2.0, 1.0], [2.0, 4.0, 1.0]])
+    g = np.array([[1.0, 4.0, 0.0], [2.0, 2.0, 2.0], [3.0, 0.0, 1.0]])  # s + 1; s reversed; s_2 constant
+    d = probe.dimension_scores(g, s)
+    # by hand: var(s_0) = (1 + 0 + 1) / 3, var(s_1) = (4 + 0 + 4) / 3; MSE (1 + 1 + 1) / 3, (16 + 0 + 16) / 3, 2 / 3
+    np.testing.assert_allclose(d["mse"], [1.0, 32 / 3, 2 / 3])
+    np.testing.assert_allclose(d["var"], [2 / 3, 8 / 3, 0.0])
+    np.testing.assert_allclose(d["explained"][:2], [1 - 1.5, 1 - 4.0])  # a shifted g tracks s, yet explains less than 0
+    np.testing.assert_allclose(d["corr"][:2], [1.0, -1.0])
+    assert np.isnan(d["explained"][2]) and np.isnan(d["corr"][2])  # nothing to explain in a constant s_2
+
+
 def test_verdicts_follow_the_numbers():
     def curves(**returns):
         return {"curves": {m: {"return": np.array(r, float)} for m, r in returns.items()}, "probe": None}

@@ -1,4 +1,5 @@
-"""psrl_jax.watch: a trained agent's episode, replayed in Gymnasium's CartPole-v1.
+"""Reading a trained run back: psrl_jax.watch (an agent's episode, replayed in Gymnasium's
+CartPole-v1) and psrl_jax.probe's report (how well g reads each dimension of the state).
 
 The pixel run takes the arguments of test_reliability's uninterrupted run, so its programs come
 from the session's compilation cache; the true-state run is a small MLP.
@@ -14,7 +15,7 @@ import pytest
 from PIL import Image
 
 from envs import show
-from psrl_jax import train, watch
+from psrl_jax import probe, train, watch
 
 TINY = {"image_size": 16, "frame_stack": 2, "conv": [[8, 4, 2]], "hidden": 16, "num_envs": 2, "eval_envs": 2,
         "buffer_size": 64, "batch_size": 8, "learning_starts": 16, "target_every": 8, "eps_decay_steps": 64,
@@ -95,5 +96,33 @@ def test_bad_input_gets_one_line_that_names_the_problem(runs, tmp_path, capsys):
              ([str(runs["psrl"]), "--scale", "0"], "--scale must be >= 1")]
     for args, message in cases:
         assert watch.main(args) == 2
+        err = capsys.readouterr().err
+        assert message in err and err.count("\n") == 1, err
+
+
+def test_the_probe_report_scores_every_dimension_of_the_asked_agents(runs, tmp_path, capsys):
+    out = tmp_path / "report.json"
+    assert probe.main([str(runs["psrl"]), "--agent", "1", "--episodes", "2", "--out", str(out)]) == 0
+    printed = capsys.readouterr().out
+    report = json.loads(out.read_text())
+    assert report["state_names"] == ["x", "x_dot", "theta", "theta_dot"] and report["episodes"] == 2
+    (row,) = report["agents"]
+    assert row["agent"] == 1 and row["label"] == "seed 1, K 0, beta 1"
+    mse, var = np.array(row["raw_mse_dims"]), np.array(row["state_var_dims"])
+    assert row["test_steps"] >= 2 * 8  # two CartPole episodes of at least 8 steps
+    np.testing.assert_allclose(mse.mean(), row["raw_mse"], rtol=1e-9)  # the dimensions make up the whole
+    np.testing.assert_allclose(row["explained_dims"], 1 - mse / var, rtol=1e-9)
+    assert all(-1 <= c <= 1 for c in row["corr_dims"])
+    assert f"agent 1 (seed 1, K 0, beta 1): MSE {row['raw_mse']:.4g}" in printed
+    assert all(f"  {name} " in printed for name in report["state_names"]) and f"wrote {out}" in printed
+
+
+def test_the_probe_refuses_bad_input_in_one_line(runs, tmp_path, capsys):
+    cases = [([str(tmp_path)], "holds no run"),
+             ([str(runs["psrl"]), "--agent", "0", "5"], "no agent 5"),
+             ([str(runs["psrl"]), "--episodes", "0"], "--episodes must be >= 1"),
+             ([str(runs["true-state"])], "no state predictor g to probe; methods with g: psrl, e2e-bottleneck")]
+    for args, message in cases:
+        assert probe.main(args) == 2
         err = capsys.readouterr().err
         assert message in err and err.count("\n") == 1, err

@@ -391,6 +391,26 @@ def table1(data: dict[str, dict]) -> list[dict]:
     return rows
 
 
+DIMENSION_SCORES = [("raw_mse", "MSE"), ("state_var", "variance of s"), ("explained", "explained (1 - MSE / var)"),
+                    ("corr", "correlation of g with s")]
+
+
+def table1_dims(data: dict[str, dict]) -> list[dict]:
+    """PSRL-0's g per dimension of s on its held-out episodes (probe.dimension_scores), mean and
+    std over seeds: one row per env and dimension, for the envs whose probe.json records them."""
+    rows = []
+    for env in PAPER_TABLE1:
+        agents = [r for r in (data.get(env, {}).get("probe") or [])
+                  if r["beta"] > 0 and r["k"] == 0 and "explained_dims" in r]
+        for j, name in enumerate(envs.make(env, pixels=False).state_names if agents else ()):
+            row = {"env": env, "dimension": name, "seeds": len(agents)}
+            for key, _ in DIMENSION_SCORES:
+                v = np.array([a[f"{key}_dims"][j] for a in agents])
+                row.update({f"{key}_mean": float(v.mean()), f"{key}_std": float(v.std())})
+            rows.append(row)
+    return rows
+
+
 def pm(mean: float, std: float, digits: int = 3) -> str:
     return f"{mean:.{digits}g} +- {std:.{digits}g}"
 
@@ -407,13 +427,34 @@ def table1_markdown(rows: list[dict]) -> str:
     return head + body
 
 
-def write_table1(rows: list[dict], out: Path) -> None:
-    fields = ["env", "n", "seeds"] + [f"{c}_{s}" for c, *_ in TABLE1_COLUMNS for s in ("mean", "std")] + \
-        ["paper_psrl0_mean", "paper_psrl0_std", "paper_e2e_mean", "paper_e2e_std"]
-    with open(out / "table1.csv", "w", newline="") as f:
+def table1_dims_markdown(rows: list[dict]) -> str:
+    headers = ["Environment", "dimension", "seeds", *(h for _, h in DIMENSION_SCORES)]
+    head = "| " + " | ".join(headers) + " |\n|" + " --- |" * len(headers) + "\n"
+    return head + "".join(f"| {TITLES[r['env']]} | {r['dimension']} | {r['seeds']} | "
+                          + " | ".join(pm(r[f"{k}_mean"], r[f"{k}_std"]) for k, _ in DIMENSION_SCORES) + " |\n"
+                          for r in rows)
+
+
+def write_csv(rows: list[dict], fields: list[str], path: Path) -> None:
+    with open(path, "w", newline="") as f:
         w = csv.DictWriter(f, fieldnames=fields)
         w.writeheader()
         w.writerows(rows)
+
+
+def write_table1(rows: list[dict], dims: list[dict], out: Path) -> None:
+    """table1.csv, table1_dims.csv (`table1_dims`' rows) and table1.md, which holds both."""
+    fields = ["env", "n", "seeds"] + [f"{c}_{s}" for c, *_ in TABLE1_COLUMNS for s in ("mean", "std")] + \
+        ["paper_psrl0_mean", "paper_psrl0_std", "paper_e2e_mean", "paper_e2e_std"]
+    write_csv(rows, fields, out / "table1.csv")
+    write_csv(dims, ["env", "dimension", "seeds"] + [f"{k}_{s}" for k, _ in DIMENSION_SCORES for s in ("mean", "std")],
+              out / "table1_dims.csv")
+    per_dimension = ("\n## PSRL-0's g per dimension of s\n\nThe same held-out episodes of each PSRL-0 agent, "
+                     "scored per dimension of s (raw units), mean +- std over seeds. 'explained' is 1 - MSE / "
+                     "variance of s: 1 for a perfect g, 0 for one no better than guessing the mean state, below 0 "
+                     "for one worse (a biased g can track s and still score below 0); the correlation is 1 for a g "
+                     "off by an affine map only. Envs whose probe.json predates these scores are left out.\n\n"
+                     + table1_dims_markdown(dims)) if dims else ""
     (out / "table1.md").write_text(
         "# Table 1: test MSE of g(o) against s (raw units)\n\n" + table1_markdown(rows)
         + f"\nMean +- std over seeds. Each agent rolls out {PROBE_EPISODES} held-out episodes with its own policy "
@@ -425,7 +466,7 @@ def write_table1(rows: list[dict], out: Path) -> None:
         "state: agents whose policies differ see states of different spread, so their MSEs compare only beside "
         "it. 'On PSRL-0's episodes' fits and scores the E2E-(0+n) probe on the episodes of the PSRL-0 agent of "
         "the same seed instead, where both are scored on the same states. '-': not recorded by this run. The "
-        "paper's E2E column is its 'E2E' embedding of dimension n.\n")
+        "paper's E2E column is its 'E2E' embedding of dimension n.\n" + per_dimension)
 
 
 # The report --------------------------------------------------------------------------------
@@ -647,9 +688,9 @@ def write_results(out: str | Path) -> list[Path]:
     data = {env: d for env, d in data.items() if d["curves"]}
     written = write_figures(data, out)
     table = table1(data)
-    write_table1(table, out)
+    write_table1(table, table1_dims(data), out)
     (out / "report.md").write_text(report(data, table, load_timing(out)))
-    return [*written, out / "table1.csv", out / "table1.md", out / "report.md"]
+    return [*written, out / "table1.csv", out / "table1_dims.csv", out / "table1.md", out / "report.md"]
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -79,7 +79,15 @@ def test_every_output_is_written(grid):
     assert float(row["e2e_probe_on_psrl0_mean"]) == \
         pytest.approx(np.mean([a["on_psrl0_probe_mse"] for a in agents if a["beta"] == 0]))
     assert row["env"] == "cartpole" and row["n"] == "4" and float(row["paper_psrl0_mean"]) == 0.2
-    assert "| CartPole | 4 | 2 |" in (out / "table1.md").read_text()
+    table1_md = (out / "table1.md").read_text()
+    assert "| CartPole | 4 | 2 |" in table1_md
+    # and per dimension of s: the dimensions make up Table 1's MSE; each is the mean over PSRL-0's seeds
+    dims = list(csv.DictReader(open(out / "table1_dims.csv")))
+    assert [d["dimension"] for d in dims] == ["x", "x_dot", "theta", "theta_dot"] and {d["seeds"] for d in dims} == {"2"}
+    assert np.mean([float(d["raw_mse_mean"]) for d in dims]) == pytest.approx(float(row["psrl0_mean"]))
+    np.testing.assert_allclose([float(d["explained_std"]) for d in dims],
+                               np.std([a["explained_dims"] for a in agents if a["beta"] > 0], 0), rtol=1e-9)
+    assert "## PSRL-0's g per dimension of s" in table1_md and "| CartPole | theta_dot | 2 |" in table1_md
     report = (out / "report.md").read_text()
     assert [h for h in re.findall(r"^## (.+?)(?: \(|$)", report, re.M)] == \
         [reproduce.TITLES[e] for e in reproduce.ENVS] + ["Table 1", "Timing"]

@@ -15,6 +15,7 @@ import argparse
 import csv
 import itertools
 import json
+import re
 import sys
 import time
 from collections import defaultdict
@@ -173,7 +174,7 @@ def write_outputs(out: Path, config: Config, result, summary) -> None:
     m = result["metrics"]
     scalar = [k for k, v in m.items() if v.ndim == 2 and k != "env_steps"]
     state_names = envs.make(config.env, pixels=False).state_names
-    dims = [f"state_mse_{d.replace(' ', '_')}" for d in state_names]
+    dims = [f"state_mse_{re.sub(r'[^0-9A-Za-z]+', '_', d)}" for d in state_names]  # "tip - target x": tip_target_x
     names = hparam_names(result["agents"])
     with open(out / "metrics.csv", "w", newline="") as f:
         w = csv.writer(f)

@@ -180,9 +180,10 @@ def probe_run(run_dir: str | Path, agents: list[int], episodes: int, seed: int =
 def report(run_dir: str | Path, agents: list[int] | None = None, episodes: int = 32, seed: int = 0,
            out: str | Path | None = None) -> dict:
     """probe_run on `agents` (default: all) of a finished run, written as JSON to `out` (default
-    RUN/probe-report.json) -> {"run", "env", "method", "state_names", "episodes", "seed", "agents":
-    probe_run's rows, each with "agent" (its index) and "label" (its seed and hyperparameters)}. ConfigError for a run that is not finished,
-    an agent it lacks, or a method without g."""
+    RUN/probe-report.json) -> {"run", "env", "method", "state_names", "episodes", "seed",
+    "agents": probe_run's rows, each with "agent" (its index) and "label" (its seed and
+    hyperparameters)}. ConfigError for a run that is not finished, an agent it lacks, or a
+    method without g."""
     run_dir = Path(run_dir)
     if episodes < 1:
         raise ConfigError(f"--episodes must be >= 1; got {episodes}")
@@ -193,10 +194,10 @@ def report(run_dir: str | Path, agents: list[int] | None = None, episodes: int =
                           f"methods with g: {readable}")
     agents = list(range(len(spec))) if agents is None else agents
     rows = probe_run(run_dir, agents, episodes, seed)
+    labels = [", ".join(f"{'K' if k == 'k' else k} {v:g}" for k, v in spec[i].items()) for i in agents]
     result = {"run": str(run_dir), "env": config.env, "method": config.method,
               "state_names": list(envs.make(config.env, pixels=False).state_names), "episodes": episodes,
-              "seed": seed, "agents": [{"agent": i, "label": ", ".join(f"{'K' if k == 'k' else k} {v:g}" for k, v in spec[i].items()),
-                                      **row} for i, row in zip(agents, rows)]}
+              "seed": seed, "agents": [{"agent": i, "label": label, **row} for i, label, row in zip(agents, labels, rows)]}
     out = Path(out) if out is not None else run_dir / "probe-report.json"
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(json.dumps(result, indent=1))

@@ -73,7 +73,7 @@ def test_cli_writes_every_output(tmp_path, capsys):
     assert len(rows) == 4 * 2  # 2 betas x 2 seeds, 2 evaluations each
     assert {r["beta"] for r in rows} == {"0.0", "1.0"} and {"return", "env_steps"} <= set(rows[0])
     dims = [float(rows[0][f"state_mse_{d}"]) for d in ("cos_theta", "sin_theta", "theta_dot")]
-    np.testing.assert_allclose(np.mean(dims), float(rows[0]["state_mse"]), rtol=1e-4)  # named columns, in order
+    np.testing.assert_allclose(np.mean(dims), float(rows[0]["state_mse"]), rtol=1e-4)  # the named columns make up the whole
     summary = json.loads((out / "summary.json").read_text())
     assert summary["state_names"] == ["cos theta", "sin theta", "theta_dot"]
     assert [(s["beta"], s["seeds"]) for s in summary["summary"]] == [(0.0, 2), (1.0, 2)]

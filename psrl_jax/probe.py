@@ -169,11 +169,11 @@ def probe_run(run_dir: str | Path, agents: list[int], episodes: int, seed: int =
     rows = []
     for i, agent in enumerate(spec):
         (g_fit, s_fit), (g, s) = pairs(fit, i), pairs(test, i)
-        dims = {f"{key}_dims": v.tolist() for key, v in
-                zip(("raw_mse", "state_var", "explained", "corr"), dimension_scores(g, s).values())}
+        d = dimension_scores(g, s)
         rows.append({**agent, "raw_mse": raw_mse(g, s), "probe_mse": linear_probe(g_fit, s_fit, g, s),
-                     "state_var": float(np.mean(np.var(s, axis=0))), "fit_steps": len(g_fit), "test_steps": len(g),
-                     **dims})
+                     "state_var": float(np.mean(d["var"])), "fit_steps": len(g_fit), "test_steps": len(g),
+                     "raw_mse_dims": d["mse"].tolist(), "state_var_dims": d["var"].tolist(),
+                     "explained_dims": d["explained"].tolist(), "corr_dims": d["corr"].tolist()})
     return rows
 
 

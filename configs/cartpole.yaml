@@ -3,11 +3,13 @@
 # (every seed reaches 500; one or two fall back by the last evaluation) and the true state 348 to 450;
 # lr 5e-4 decaying to half gave the true state 497.2, 444.3, 479.2 and 464.9 (56 seeds in four programs).
 # Keeping 1,000 terminal transitions apart ended the true state at 500 on 31 of 32 seeds, against 27 (tenth session, CPU).
+# With it, 64 envs (2 gradient samples per env step, half the updates of 32 envs) ended 16 of 16 true-state seeds
+# at 500, as 32 envs did, and two pixel seeds at 455 and 435 (twentieth session, CPU): the cheaper setting for 300k env steps/s.
 algo: ddqn
 image_size: 64
 frame_stack: 4
 total_steps: 1000000   # 300k was too short (281.8 +- 201.0)
-num_envs: 32
+num_envs: 64   # batch_size / num_envs = 2 gradient samples per env step
 num_evals: 20
 eval_envs: 16
 k_max: 4
@@ -25,7 +27,7 @@ keep_terminal: 1000   # the newest failures outlive the buffer: without them the
 batch_size: 128
 learning_starts: 5000
 train_every: 1
-target_every: 2000
+target_every: 4000   # a copy every 62 updates, as 2000 at 32 envs
 eps_start: 1.0
 eps_end: 0.05
 eps_decay_steps: 50000

@@ -39,9 +39,9 @@ def test_bad_values_name_the_key_and_the_allowed_values(overrides, message):
 
 
 @pytest.mark.parametrize("overrides,message", [
-    ({"buffer_size": 150, "batch_size": 32}, r"buffer_size \(150\) must be >= \(frame_stack \+ 1\) x num_envs = 160"),
-    ({"learning_starts": 40}, r"learning_starts \(40\) must be >= 2 x num_envs = 64"),
-    ({"keep_terminal": 16}, r"keep_terminal \(16\) must be 0 or >= num_envs \(32\)"),
+    ({"num_envs": 32, "buffer_size": 150, "batch_size": 32}, r"buffer_size \(150\) must be >= \(frame_stack \+ 1\) x num_envs = 160"),
+    ({"num_envs": 32, "learning_starts": 40}, r"learning_starts \(40\) must be >= 2 x num_envs = 64"),
+    ({"num_envs": 32, "keep_terminal": 16}, r"keep_terminal \(16\) must be 0 or >= num_envs \(32\)"),
 ])
 def test_bad_replay_sizes_name_the_bound(overrides, message):
     with pytest.raises(ConfigError, match=message):

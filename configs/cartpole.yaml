@@ -4,7 +4,8 @@
 # lr 5e-4 decaying to half gave the true state 497.2, 444.3, 479.2 and 464.9 (56 seeds in four programs).
 # Keeping 1,000 terminal transitions apart ended the true state at 500 on 31 of 32 seeds, against 27 (tenth session, CPU).
 # With it, 64 envs (2 gradient samples per env step, half the updates of 32 envs) ended 16 of 16 true-state seeds
-# at 500, as 32 envs did, and two pixel seeds at 455 and 435 (twentieth session, CPU): the cheaper setting for 300k env steps/s.
+# at 500, as 32 envs did; three pixel seeds ended at 455, 435 and 215, each at 500 in 3 to 6 of 20 evaluations
+# (twentieth session, CPU): the cheaper setting for 300k env steps/s.
 algo: ddqn
 image_size: 64
 frame_stack: 4

@@ -5,7 +5,9 @@
 # Keeping 1,000 terminal transitions apart ended the true state at 500 on 31 of 32 seeds, against 27 (tenth session, CPU).
 # With it, 64 envs (2 gradient samples per env step, half the updates of 32 envs) ended 16 of 16 true-state seeds
 # at 500, as 32 envs did; three pixel seeds ended at 455, 435 and 215, each at 500 in 3 to 6 of 20 evaluations
-# (twentieth session, CPU): the cheaper setting for 300k env steps/s.
+# (twentieth session, CPU): the cheaper setting for 300k env steps/s. Beta 100 ended pixel seeds 0 to 3 at
+# 500, 500, 500 and 142 (seeds 0 to 2 at beta 1: 455, 435, 215), g's MSE 0.03 to 0.06 against 0.21 to 0.24
+# (twenty-first session, CPU).
 algo: ddqn
 image_size: 64
 frame_stack: 4
@@ -14,7 +16,7 @@ num_envs: 64   # batch_size / num_envs = 2 gradient samples per env step
 num_evals: 20
 eval_envs: 16
 k_max: 4
-beta: 1.0
+beta: 100.0   # at 1 the TD gradient swamps g: final x_dot MSE 0.29 to 0.48, theta_dot 0.26 to 0.44 (0.04 to 0.08 and 0.08 to 0.17 at 100)
 lr: 5.0e-4
 lr_decay: 0.5   # the rate falls linearly to half: holds the policy DDQN otherwise loses late (RESULTS.md)
 gamma: 0.99

@@ -54,7 +54,8 @@ def test_every_output_is_written(grid):
     for cell in CELLS:
         assert (out / "cartpole" / cell / "summary.json").is_file(), cell
     rows = list(csv.DictReader(open(out / "cartpole" / "psrl" / "metrics.csv")))
-    assert {(r["k"], r["beta"]) for r in rows} == {(k, b) for k in "0124" for b in ("0.0", "1.0")}
+    beta = str(make_config("cartpole").beta)  # the psrl cell pairs the config's beta with 0 (E2E-(K+n))
+    assert {(r["k"], r["beta"]) for r in rows} == {(k, b) for k in "0124" for b in ("0.0", beta)}
     assert {r["pretrain_frac"] for r in csv.DictReader(open(out / "cartpole" / "repr-first" / "metrics.csv"))} == \
         {"0.5", "0.25", "0.1"}
     for name in ("fig2_ddqn.png", "fig4_ablations_ddqn.png"):
@@ -66,7 +67,7 @@ def test_every_output_is_written(grid):
     # Table 1 holds the mean and std over seeds of the probe's per-agent numbers
     (row,) = list(csv.DictReader(open(out / "table1.csv")))
     agents = json.loads((out / "cartpole" / "psrl" / "probe.json").read_text())["agents"]
-    assert len(agents) == 4 and all(a["k"] == 0 and a["test_steps"] >= 16 for a in agents)  # 2 seeds x beta 0, 1
+    assert len(agents) == 4 and all(a["k"] == 0 and a["test_steps"] >= 16 for a in agents)  # 2 seeds x beta 0 and the config's
     e2e = [a["probe_mse"] for a in agents if a["beta"] == 0]
     psrl0 = [a["raw_mse"] for a in agents if a["beta"] > 0]
     assert float(row["e2e_probe_mean"]) == pytest.approx(np.mean(e2e))

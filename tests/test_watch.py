@@ -19,7 +19,7 @@ from psrl_jax import probe, train, watch
 
 TINY = {"image_size": 16, "frame_stack": 2, "conv": [[8, 4, 2]], "hidden": 16, "num_envs": 2, "eval_envs": 2,
         "buffer_size": 64, "batch_size": 8, "learning_starts": 16, "target_every": 8, "eps_decay_steps": 64,
-        "total_steps": 2000, "num_evals": 8, "checkpoint_every": 1}
+        "total_steps": 2000, "num_evals": 8, "checkpoint_every": 1, "beta": 1.0}  # beta pinned: the labels name it
 SETS = [f"--set={k}={json.dumps(v)}" for k, v in TINY.items()]
 
 

@@ -23,7 +23,7 @@ from psrl_jax.config import DEFAULT_ALGO, make_config
 
 TINY_DDQN = {"image_size": 16, "frame_stack": 2, "conv": [[8, 4, 2]], "hidden": 16, "num_envs": 2, "num_evals": 2,
              "eval_envs": 2, "total_steps": 160, "buffer_size": 64, "batch_size": 8, "learning_starts": 16,
-             "target_every": 8, "eps_decay_steps": 64}
+             "target_every": 8, "eps_decay_steps": 64, "beta": 1.0}  # beta pinned: the psrl cell's rows name it
 SETS = [f"--set={k}={json.dumps(v)}" for k, v in TINY_DDQN.items()]
 CELLS = ["true-state", "e2e", "psrl", "adqn", "repr-first", "policy-first"]
 
@@ -54,8 +54,7 @@ def test_every_output_is_written(grid):
     for cell in CELLS:
         assert (out / "cartpole" / cell / "summary.json").is_file(), cell
     rows = list(csv.DictReader(open(out / "cartpole" / "psrl" / "metrics.csv")))
-    beta = str(make_config("cartpole").beta)  # the psrl cell pairs the config's beta with 0 (E2E-(K+n))
-    assert {(r["k"], r["beta"]) for r in rows} == {(k, b) for k in "0124" for b in ("0.0", beta)}
+    assert {(r["k"], r["beta"]) for r in rows} == {(k, b) for k in "0124" for b in ("0.0", "1.0")}
     assert {r["pretrain_frac"] for r in csv.DictReader(open(out / "cartpole" / "repr-first" / "metrics.csv"))} == \
         {"0.5", "0.25", "0.1"}
     for name in ("fig2_ddqn.png", "fig4_ablations_ddqn.png"):
@@ -67,7 +66,7 @@ def test_every_output_is_written(grid):
     # Table 1 holds the mean and std over seeds of the probe's per-agent numbers
     (row,) = list(csv.DictReader(open(out / "table1.csv")))
     agents = json.loads((out / "cartpole" / "psrl" / "probe.json").read_text())["agents"]
-    assert len(agents) == 4 and all(a["k"] == 0 and a["test_steps"] >= 16 for a in agents)  # 2 seeds x beta 0 and the config's
+    assert len(agents) == 4 and all(a["k"] == 0 and a["test_steps"] >= 16 for a in agents)  # 2 seeds x beta 0, 1
     e2e = [a["probe_mse"] for a in agents if a["beta"] == 0]
     psrl0 = [a["raw_mse"] for a in agents if a["beta"] > 0]
     assert float(row["e2e_probe_mean"]) == pytest.approx(np.mean(e2e))

@@ -23,7 +23,7 @@ REGISTRY = {
     "pendulum": "envs.pendulum:Pendulum",
     "reacher": "envs.reacher:Reacher",
 }
-OPTIONS = {"image_size": 64, "frame_stack": 4, "pixels": True}
+OPTIONS = {"image_size": 64, "frame_stack": 4, "pixels": True, "last_action": False}
 MIN_IMAGE_SIZE = 8
 
 
@@ -41,7 +41,10 @@ def make(name: str, **options) -> Env | PixelEnv:
     """Build a registered env.
 
     Options: image_size (int, H = W, default 64), frame_stack (int L, default 4),
-    pixels (bool, default True; False gives the true state float32[n] as observation).
+    pixels (bool, default True; False gives the true state float32[n] as observation),
+    last_action (bool, default False; each frame shows the action that led to it in its top-left
+    corner, `PixelEnv.action_marks`: a frame fixes positions, so without it a stack of frames
+    shows the state one step late, missing the last action's effect on the velocities).
     Raises ValueError naming the valid choices for an unknown name or option.
     """
     if name not in REGISTRY:
@@ -53,13 +56,14 @@ def make(name: str, **options) -> Env | PixelEnv:
     opts = {**OPTIONS, **options}
     _check_int("image_size", opts["image_size"], MIN_IMAGE_SIZE)
     _check_int("frame_stack", opts["frame_stack"], 1)
-    if not isinstance(opts["pixels"], bool):
-        raise ValueError(f"envs.make: pixels must be True or False, got {opts['pixels']!r}")
+    for flag in ("pixels", "last_action"):
+        if not isinstance(opts[flag], bool):
+            raise ValueError(f"envs.make: {flag} must be True or False, got {opts[flag]!r}")
     module, cls = REGISTRY[name].split(":")
     env = getattr(importlib.import_module(module), cls)()
     if not opts["pixels"]:
         return env
-    return PixelEnv(env, opts["image_size"], opts["frame_stack"])
+    return PixelEnv(env, opts["image_size"], opts["frame_stack"], opts["last_action"])
 
 
 __all__ = ["Env", "PixelEnv", "PixelState", "REGISTRY", "OPTIONS", "make", "names"]

@@ -161,6 +161,11 @@ def push_frame(frames: jax.Array, frame: jax.Array, reset: jax.Array) -> jax.Arr
     return jnp.concatenate([older, frame[None]], axis=0)
 
 
+def marker_side(image_size: int) -> int:
+    """Side in pixels of the square that shows one action dimension (`PixelEnv.last_action`)."""
+    return max(2, image_size // 16)
+
+
 def shifts_stack() -> bool:
     """Whether `PixelEnv.step` shifts the stack (on the CPU) instead of writing the ring in place."""
     return jax.default_backend() == "cpu"
@@ -169,10 +174,11 @@ def shifts_stack() -> bool:
 class PixelEnv:
     """Pixel observations for any `Env`: uint8[frame_stack, image_size, image_size]."""
 
-    def __init__(self, env: Env, image_size: int, frame_stack: int):
+    def __init__(self, env: Env, image_size: int, frame_stack: int, last_action: bool = False):
         self.env = env
         self.image_size = image_size
         self.frame_stack = frame_stack
+        self.last_action = last_action
         self.canvas = env.canvas(image_size)
         # Static layers are drawn once here and enter every step as a constant.
         self._background = np.asarray(env.background(self.canvas), dtype=np.float32)
@@ -193,9 +199,32 @@ class PixelEnv:
         """float32[state_size] true state of the current frame."""
         return self.env.true_state(state.env_state)
 
-    def render(self, env_state) -> jax.Array:
-        """One frame of the wrapped env's state: uint8[H, W]."""
-        return render.to_uint8(self.env.draw(env_state, self.canvas, self._background))
+    def render(self, env_state, action=None) -> jax.Array:
+        """One frame of the wrapped env's state: uint8[H, W]. With `last_action`, `action` (the
+        one that led to this state; None on reset) is shown in the top-left corner (`action_marks`)."""
+        return self._frame(env_state, self.action_marks(action) if self.last_action else None)
+
+    def _frame(self, env_state, marks) -> jax.Array:
+        img = self.env.draw(env_state, self.canvas, self._background)
+        if marks is not None:  # one side x side square of grey marks[j] per action dimension j
+            side = marker_side(self.image_size)
+            img = img.at[:side, :side * marks.shape[0]].set(jnp.repeat(marks, side)[None, :])
+        return render.to_uint8(img)
+
+    def action_marks(self, action=None) -> jax.Array:
+        """The grey levels that show an action: float32[D], D its dimensions (1 for a discrete one).
+        Discrete a in 0..n-1 shows as (a + 1) / (n + 1); a Box action u as 0.5 + 0.45 u', u' its
+        position in [-1, 1] between the bounds; no action (the first frame of an episode) as 0."""
+        space = self.env.action_space()
+        if isinstance(space, spaces.Discrete):
+            if action is None:
+                return jnp.zeros((1,), jnp.float32)
+            return jnp.reshape((jnp.asarray(action, jnp.float32) + 1.0) / (space.n + 1.0), (1,))
+        low, high = (np.broadcast_to(np.asarray(b, np.float32), space.shape).ravel() for b in (space.low, space.high))
+        if action is None:
+            return jnp.zeros(low.shape, jnp.float32)
+        u = 2.0 * (jnp.ravel(jnp.asarray(action, jnp.float32)) - low) / (high - low) - 1.0
+        return 0.5 + 0.45 * jnp.clip(u, -1.0, 1.0)
 
     def reset(self, key: chex.PRNGKey, params=None) -> tuple[jax.Array, PixelState]:
         """-> (obs uint8[L, H, W], state); the stack holds L copies of the first frame."""
@@ -211,7 +240,10 @@ class PixelEnv:
         _, env_state, reward, terminated, truncated, info = self.env.step(
             key, state.env_state, action, params
         )
-        frame, done, last = self.render(env_state), jnp.logical_or(terminated, truncated), self.frame_stack - 1
+        done, last = jnp.logical_or(terminated, truncated), self.frame_stack - 1
+        # After an auto-reset the frame is the new episode's first: it shows no action.
+        marks = jnp.where(done, self.action_marks(), self.action_marks(action)) if self.last_action else None
+        frame = self._frame(env_state, marks)
         if shifts_stack():
             # Shifting the ordered stack (head = age = L - 1 for good) is faster on the CPU; the
             # ring's one-frame write in place was 3 to 4.5 times faster on an H200 (BENCHMARKS.md).

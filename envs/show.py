@@ -3,6 +3,7 @@
     python -m envs.show --env cartpole --out cartpole.png          # contact sheet, PNG
     python -m envs.show --env pendulum --out pendulum.png --gif    # and pendulum.gif
     python -m envs.show --env all --out envs.png                   # one frame of each env
+    python -m envs.show --env cartpole --out marked.png --last-action   # frames that show the last action
 
 Actions are uniformly random. Each tile is the newest frame of the observation's stack,
 enlarged with nearest-neighbour sampling so the pixels stay visible, with its step number.
@@ -74,12 +75,13 @@ def main(argv=None) -> int:
     p.add_argument("--cols", type=int, default=8)
     p.add_argument("--scale", type=int, default=3, help="pixel enlargement")
     p.add_argument("--image-size", type=int, default=64)
+    p.add_argument("--last-action", action="store_true", help="each frame shows the action that led to it")
     a = p.parse_args(argv)
     out = Path(a.out)
     out.parent.mkdir(parents=True, exist_ok=True)
     names = envs.names() if a.env == "all" else [a.env]
     try:
-        built = [envs.make(n, image_size=a.image_size, frame_stack=1) for n in names]
+        built = [envs.make(n, image_size=a.image_size, frame_stack=1, last_action=a.last_action) for n in names]
     except ValueError as e:
         p.error(str(e))
 

@@ -40,6 +40,8 @@ class Config:
     algo: str = _field("ddqn", choices=ALGOS, doc="ddqn (discrete actions) or ppo")
     image_size: int = _field(64, low=8, doc="frame height = width, pixels")
     frame_stack: int = _field(4, low=1, doc="frames per observation")
+    last_action: bool = _field(False, doc="each frame shows the action that led to it (envs.make): frames alone "
+                                          "fix the state one step late, without the last action's effect")
     # budget and evaluation
     total_steps: int = _field(200_000, low=1, doc="env steps per agent")
     num_envs: int = _field(16, low=1, doc="parallel envs per agent")
@@ -88,6 +90,12 @@ class Config:
 
     def replace(self, **changes) -> "Config":
         return dataclasses.replace(self, **changes)
+
+    def make_env(self, pixels: bool = True):
+        """The env this config trains on: its pixel observations (or the true state)."""
+        import envs
+        return envs.make(self.env, image_size=self.image_size, frame_stack=self.frame_stack, pixels=pixels,
+                         last_action=self.last_action and pixels)
 
     def scale_for(self, state_size: int) -> tuple:
         """state_scale with its default filled in: 1 for each of the env's `state_size` dims."""

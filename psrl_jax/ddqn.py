@@ -17,7 +17,6 @@ import jax
 import jax.numpy as jnp
 import optax
 
-import envs
 from psrl_jax import losses, methods
 from psrl_jax.config import Config
 from psrl_jax.evaluate import make_evaluate
@@ -39,7 +38,7 @@ def budget(config: Config) -> dict:
 
 def make_train(config: Config, progress=None):
     method = METHODS[config.method]
-    env = envs.make(config.env, image_size=config.image_size, frame_stack=config.frame_stack, pixels=method.pixels)
+    env = config.make_env(method.pixels)
     num_actions = env.action_space().n
     torso = Torso.from_config(config, method, env.state_size)
     scale = jnp.asarray(torso.state_scale, jnp.float32)

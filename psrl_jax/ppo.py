@@ -18,7 +18,6 @@ import jax
 import jax.numpy as jnp
 import optax
 
-import envs
 from psrl_jax import distributions, losses, methods
 from psrl_jax.config import Config
 from psrl_jax.evaluate import make_evaluate
@@ -36,7 +35,7 @@ def budget(config: Config) -> dict:
 
 def make_train(config: Config, progress=None):
     method = METHODS[config.method]
-    env = envs.make(config.env, image_size=config.image_size, frame_stack=config.frame_stack, pixels=method.pixels)
+    env = config.make_env(method.pixels)
     space = env.action_space()
     discrete = hasattr(space, "n")
     action_dim = space.n if discrete else space.shape[0]

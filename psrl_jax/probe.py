@@ -52,8 +52,7 @@ def make_collect(config: Config, episodes: int):
     the (params, hparams) of another agent of the same config, picks the actions instead of
     this agent's policy, so that two agents' g can be scored on the same episodes."""
     policy = runner.TRAINERS[config.algo].make_train(config).policy
-    env = envs.make(config.env, image_size=config.image_size, frame_stack=config.frame_stack,
-                    pixels=METHODS[config.method].pixels)
+    env = config.make_env(METHODS[config.method].pixels)
     scale = jnp.asarray(config.scale_for(env.state_size), jnp.float32)
     trace = make_trace(env, episodes, lambda step: {"g": step.pred * scale, "s": step.s, "mask": step.alive})
 

@@ -45,7 +45,7 @@ def make_episode(config: Config):
     env's episode length; alive is 1 for the steps of the episode, which are the first ones."""
     method = METHODS[config.method]
     policy = runner.TRAINERS[config.algo].make_train(config).policy
-    env = envs.make(config.env, image_size=config.image_size, frame_stack=config.frame_stack)  # frames to show
+    env = config.make_env()  # frames to show
     scale = jnp.asarray(config.scale_for(env.state_size), jnp.float32)
     trace = make_trace(env, 1, lambda step: {
         "alive": step.alive[0], "frames": step.obs[0, -1], "s": step.s[0], "g": step.pred[0] * scale,

@@ -24,6 +24,7 @@ def test_overrides_are_read_as_yaml():
     ({"gama": 0.9}, r"unknown config key 'gama' \(did you mean 'gamma'\?\); valid keys: env, method"),
     ({"lr": "fast"}, "'lr' must be float"),
     ({"num_envs": 2.5}, "'num_envs' must be int"),
+    ({"last_action": 1}, "'last_action' must be bool"),
     ({"lr": -1.0}, r"lr must be in \[0.0, 1.0\]; got -1.0"),
     ({"k": -1}, "k must be >= 0; got -1"),
     ({"k": 5, "k_max": 4}, r"k must be in \[0, k_max=4\]; got 5"),

@@ -25,12 +25,12 @@ def test_unknown_env_names_the_valid_choices():
 
 
 def test_unknown_option_names_the_valid_options():
-    with pytest.raises(ValueError, match="'imagesize'.*image_size.*frame_stack.*pixels"):
+    with pytest.raises(ValueError, match="'imagesize'.*image_size.*frame_stack.*pixels.*last_action"):
         envs.make("cartpole", imagesize=32)
 
 
 @pytest.mark.parametrize("options", [{"image_size": 4}, {"image_size": 32.0}, {"frame_stack": 0},
-                                     {"frame_stack": True}, {"pixels": "yes"}])
+                                     {"frame_stack": True}, {"pixels": "yes"}, {"last_action": 1}])
 def test_bad_option_values_are_rejected(options):
     (key,) = options
     with pytest.raises(ValueError, match=key):

@@ -191,3 +191,47 @@ def test_frame_stack_over_many_episodes_equals_a_shifted_stack_by_hand(modes, mo
         ends += bool(terminated | truncated)
         np.testing.assert_array_equal(obs, np.stack(stack), err_msg=f"step {t}")
     assert ends >= 2
+
+
+# ---- the last action in the frame ------------------------------------------------------
+
+
+def _corner(frame, side, dims):
+    """The marker squares of a frame, one grey level per action dimension (checks each is flat)."""
+    block = np.asarray(frame)[:side, :side * dims].reshape(side, dims, side)
+    assert (block == block[:1, :, :1]).all()
+    return block[0, :, 0]
+
+
+def test_last_action_marks_the_corner_and_nothing_else():
+    # 2 CartPole actions show as 255 * 1/3 and 2/3 rounded (85, 170), no action as 0; outside
+    # the 2 x 2 corner (16 px: side max(2, 16 // 16)) every pixel is the plain env's.
+    plain, marked = (envs.make("cartpole", image_size=16, frame_stack=2, last_action=f) for f in (False, True))
+    obs, state = marked.reset(jax.random.key(0))
+    ref, ref_state = plain.reset(jax.random.key(0))
+    assert _corner(obs[-1], 2, 1).tolist() == [0]
+    for t, action in enumerate([1, 0, 1]):
+        obs, state, _, terminated, *_ = marked.step(jax.random.key(t), state, action)
+        ref, ref_state, *_ = plain.step(jax.random.key(t), ref_state, action)
+        assert not bool(terminated)
+        assert _corner(obs[-1], 2, 1).tolist() == [(85, 170)[action]]
+        assert _corner(obs[0], 2, 1).tolist() == [[0, 170, 85][t]]  # the frame before shows the action before
+        outside = np.ones((16, 16), bool)
+        outside[:2, :2] = False
+        np.testing.assert_array_equal(np.asarray(obs)[:, outside], np.asarray(ref)[:, outside])
+    falling = state.replace(env_state=state.env_state.replace(theta=jnp.float32(0.25)))
+    obs, state, _, terminated, *_ = marked.step(jax.random.key(9), falling, 1)
+    assert bool(terminated)
+    assert _corner(obs[-1], 2, 1).tolist() == [0]  # the new episode's first frame: no action yet
+
+
+def test_last_action_shows_each_box_dimension_between_its_bounds():
+    # Pendulum's torque in [-2, 2] shows as 255 * (0.5 + 0.45 u / 2): -2 -> 13, 1 -> 185; the
+    # Reacher's two torques in [-1, 1] side by side, 4 px each at 64 px.
+    env = envs.make("pendulum", image_size=32, frame_stack=1, last_action=True)
+    _, state = env.reset(jax.random.key(0))
+    for u, level in [(-2.0, 13), (1.0, 185), (3.0, 242)]:  # beyond the bound: clipped, as the env clips it
+        obs, *_ = env.step(jax.random.key(1), state, jnp.array([u]))
+        assert _corner(obs[-1], 2, 1).tolist() == [level]
+    marks = envs.PixelEnv(envs.make("reacher", pixels=False), 64, 1, last_action=True).action_marks(jnp.array([-1.0, 0.5]))
+    np.testing.assert_allclose(marks, [0.05, 0.725], rtol=1e-6)

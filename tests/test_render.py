@@ -227,7 +227,7 @@ def test_last_action_marks_the_corner_and_nothing_else():
 
 def test_last_action_shows_each_box_dimension_between_its_bounds():
     # Pendulum's torque in [-2, 2] shows as 255 * (0.5 + 0.45 u / 2): -2 -> 13, 1 -> 185; the
-    # Reacher's two torques in [-1, 1] side by side, 4 px each at 64 px.
+    # Reacher's two torques in [-1, 1] as one level each, side by side.
     env = envs.make("pendulum", image_size=32, frame_stack=1, last_action=True)
     _, state = env.reset(jax.random.key(0))
     for u, level in [(-2.0, 13), (1.0, 185), (3.0, 242)]:  # beyond the bound: clipped, as the env clips it

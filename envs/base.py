@@ -199,10 +199,10 @@ class PixelEnv:
         """float32[state_size] true state of the current frame."""
         return self.env.true_state(state.env_state)
 
-    def render(self, env_state, action=None) -> jax.Array:
-        """One frame of the wrapped env's state: uint8[H, W]. With `last_action`, `action` (the
-        one that led to this state; None on reset) is shown in the top-left corner (`action_marks`)."""
-        return self._frame(env_state, self.action_marks(action) if self.last_action else None)
+    def render(self, env_state) -> jax.Array:
+        """One frame of the wrapped env's state: uint8[H, W]; with `last_action` it shows no action,
+        as an episode's first frame does (`step` draws the action that led to each later frame)."""
+        return self._frame(env_state, self.action_marks() if self.last_action else None)
 
     def _frame(self, env_state, marks) -> jax.Array:
         img = self.env.draw(env_state, self.canvas, self._background)
@@ -216,13 +216,12 @@ class PixelEnv:
         Discrete a in 0..n-1 shows as (a + 1) / (n + 1); a Box action u as 0.5 + 0.45 u', u' its
         position in [-1, 1] between the bounds; no action (the first frame of an episode) as 0."""
         space = self.env.action_space()
-        if isinstance(space, spaces.Discrete):
-            if action is None:
-                return jnp.zeros((1,), jnp.float32)
+        discrete = isinstance(space, spaces.Discrete)
+        if action is None:
+            return jnp.zeros((1 if discrete else int(np.prod(space.shape)),), jnp.float32)
+        if discrete:
             return jnp.reshape((jnp.asarray(action, jnp.float32) + 1.0) / (space.n + 1.0), (1,))
         low, high = (np.broadcast_to(np.asarray(b, np.float32), space.shape).ravel() for b in (space.low, space.high))
-        if action is None:
-            return jnp.zeros(low.shape, jnp.float32)
         u = 2.0 * (jnp.ravel(jnp.asarray(action, jnp.float32)) - low) / (high - low) - 1.0
         return 0.5 + 0.45 * jnp.clip(u, -1.0, 1.0)
 

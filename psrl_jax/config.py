@@ -233,7 +233,7 @@ def validate(config: Config) -> None:
     method = METHODS[config.method]
     if method.algo and config.algo != method.algo:
         raise ConfigError(f"method {config.method} runs with algo {method.algo}; got algo {config.algo}")
-    env = envs.make(config.env, pixels=False)
+    env = config.make_env(pixels=False)
     discrete = hasattr(env.action_space(), "n")
     if config.algo == "ddqn" and not discrete:  # a method made for DDQN has PPO twins to name instead
         what, use = ((f"method {config.method} runs with algo ddqn, which",

@@ -32,7 +32,6 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-import envs
 from psrl_jax import checkpoint, runner, train
 from psrl_jax.config import Config, ConfigError
 from psrl_jax.evaluate import make_trace
@@ -195,7 +194,7 @@ def report(run_dir: str | Path, agents: list[int] | None = None, episodes: int =
     rows = probe_run(run_dir, agents, episodes, seed)
     labels = [", ".join(f"{'K' if k == 'k' else k} {v:g}" for k, v in spec[i].items()) for i in agents]
     result = {"run": str(run_dir), "env": config.env, "method": config.method,
-              "state_names": list(envs.make(config.env, pixels=False).state_names), "episodes": episodes,
+              "state_names": list(config.make_env(pixels=False).state_names), "episodes": episodes,
               "seed": seed, "agents": [{"agent": i, "label": label, **row} for i, label, row in zip(agents, labels, rows)]}
     out = Path(out) if out is not None else run_dir / "probe-report.json"
     out.parent.mkdir(parents=True, exist_ok=True)

@@ -173,7 +173,7 @@ def write_outputs(out: Path, config: Config, result, summary) -> None:
         return
     m = result["metrics"]
     scalar = [k for k, v in m.items() if v.ndim == 2 and k != "env_steps"]
-    state_names = envs.make(config.env, pixels=False).state_names
+    state_names = config.make_env(pixels=False).state_names
     dims = [f"state_mse_{re.sub(r'[^0-9A-Za-z]+', '_', d)}" for d in state_names]  # "tip - target x": tip_target_x
     names = hparam_names(result["agents"])
     with open(out / "metrics.csv", "w", newline="") as f:

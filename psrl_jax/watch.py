@@ -29,7 +29,6 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-import envs
 from envs.show import write_gif
 from psrl_jax import plots, probe, runner
 from psrl_jax.config import Config, ConfigError
@@ -69,7 +68,7 @@ def watch(run_dir: str | Path, agents: list[int], seed: int = 0, out: str | Path
     params = probe.restore_params(run_dir, agents)
     env_steps = probe.restore_params(run_dir, agents, "env_steps")
     episode = jax.jit(make_episode(config))
-    names = envs.make(config.env, pixels=False).state_names
+    names = config.make_env(pixels=False).state_names
     has_g = METHODS[config.method].bottleneck
     rows = []
     for j, i in enumerate(agents):

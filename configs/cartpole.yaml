@@ -7,10 +7,12 @@
 # at 500, as 32 envs did; three pixel seeds ended at 455, 435 and 215, each at 500 in 3 to 6 of 20 evaluations
 # (twentieth session, CPU): the cheaper setting for 300k env steps/s. Beta 100 ended pixel seeds 0 to 3 at
 # 500, 500, 500 and 142 (seeds 0 to 2 at beta 1: 455, 435, 215), g's MSE 0.03 to 0.06 against 0.21 to 0.24
-# (twenty-first session, CPU).
+# (twenty-first session, CPU). With last_action seeds 0 to 3 ended at 500, 500, 480 and 500, 35 of their last
+# 40 evaluations at 475 or more against 19 without (twenty-second and twenty-third sessions, CPU).
 algo: ddqn
 image_size: 64
 frame_stack: 4
+last_action: true   # explicit Euler: a frame stack fixes s_{t-1}, and only the last action gives s_t's velocities
 total_steps: 1000000   # 300k was too short (281.8 +- 201.0)
 num_envs: 64   # batch_size / num_envs = 2 gradient samples per env step
 num_evals: 20

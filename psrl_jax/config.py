@@ -16,6 +16,7 @@ import jax.numpy as jnp
 import yaml
 from flax import struct
 
+import envs  # envs know nothing of training; the config asks the registry for names and builds its env
 from psrl_jax.methods import METHODS
 
 ALGOS = ("ddqn", "ppo")
@@ -93,9 +94,8 @@ class Config:
 
     def make_env(self, pixels: bool = True):
         """The env this config trains on: its pixel observations (or the true state)."""
-        import envs
         return envs.make(self.env, image_size=self.image_size, frame_stack=self.frame_stack, pixels=pixels,
-                         last_action=self.last_action and pixels)
+                         last_action=self.last_action)
 
     def scale_for(self, state_size: int) -> tuple:
         """state_scale with its default filled in: 1 for each of the env's `state_size` dims."""
@@ -218,8 +218,6 @@ def conv_output_size(size: int, conv) -> int:
 
 def validate(config: Config) -> None:
     """Raise ConfigError for the first bad value, naming the key and the allowed range."""
-    import envs  # envs know nothing of training; the config only asks the registry for names
-
     for name, f in FIELDS.items():
         value = getattr(config, name)
         low, high, choices = f.metadata["low"], f.metadata["high"], f.metadata["choices"]

@@ -192,7 +192,7 @@ def report(run_dir: str | Path, agents: list[int] | None = None, episodes: int =
                           f"methods with g: {readable}")
     agents = list(range(len(spec))) if agents is None else agents
     rows = probe_run(run_dir, agents, episodes, seed)
-    labels = [", ".join(f"{'K' if k == 'k' else k} {v:g}" for k, v in spec[i].items()) for i in agents]
+    labels = [train.point_label(spec[i]) for i in agents]
     result = {"run": str(run_dir), "env": config.env, "method": config.method,
               "state_names": list(config.make_env(pixels=False).state_names), "episodes": episodes,
               "seed": seed, "agents": [{"agent": i, "label": label, **row} for i, label, row in zip(agents, labels, rows)]}

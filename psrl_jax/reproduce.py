@@ -435,20 +435,13 @@ def table1_dims_markdown(rows: list[dict]) -> str:
                           for r in rows)
 
 
-def write_csv(rows: list[dict], fields: list[str], path: Path) -> None:
-    with open(path, "w", newline="") as f:
-        w = csv.DictWriter(f, fieldnames=fields)
-        w.writeheader()
-        w.writerows(rows)
-
-
 def write_table1(rows: list[dict], dims: list[dict], out: Path) -> None:
     """table1.csv, table1_dims.csv (`table1_dims`' rows) and table1.md, which holds both."""
     fields = ["env", "n", "seeds"] + [f"{c}_{s}" for c, *_ in TABLE1_COLUMNS for s in ("mean", "std")] + \
         ["paper_psrl0_mean", "paper_psrl0_std", "paper_e2e_mean", "paper_e2e_std"]
-    write_csv(rows, fields, out / "table1.csv")
-    write_csv(dims, ["env", "dimension", "seeds"] + [f"{k}_{s}" for k, _ in DIMENSION_SCORES for s in ("mean", "std")],
-              out / "table1_dims.csv")
+    train.write_csv(rows, fields, out / "table1.csv")
+    train.write_csv(dims, ["env", "dimension", "seeds"] + [f"{k}_{s}" for k, _ in DIMENSION_SCORES for s in ("mean", "std")],
+                    out / "table1_dims.csv")
     per_dimension = ("\n## PSRL-0's g per dimension of s\n\nThe same held-out episodes of each PSRL-0 agent, "
                      "scored per dimension of s (raw units), mean +- std over seeds. 'explained' is 1 - MSE / "
                      "variance of s: 1 for a perfect g, 0 for one no better than guessing the mean state, below 0 "

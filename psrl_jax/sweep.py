@@ -22,7 +22,6 @@ learning early as well as ending high.
 from __future__ import annotations
 
 import argparse
-import csv
 import difflib
 import json
 import sys
@@ -207,10 +206,8 @@ def write_outputs(out: Path, config: Config, grid: dict, result, rows: list[dict
         return
     keys = list(grid)
     train.write_outputs(out, config, result, train.summarise(result))
-    with open(out / "sweep.csv", "w", newline="") as f:
-        w = csv.DictWriter(f, fieldnames=list(rows[0]))
-        w.writeheader()
-        w.writerows({**r, **{c: f"{r[c]:.6g}" for c in ("final_return", "auc", "final_state_mse")}} for r in rows)
+    train.write_csv([{**r, **{c: f"{r[c]:.6g}" for c in ("final_return", "auc", "final_state_mse")}} for r in rows],
+                    list(rows[0]), out / "sweep.csv")
     best = ranking[0]
     title = f"{config.env}: {config.method} ({config.algo}), {best['seeds']} seed(s)"
     plot_sweep(grid, ranking, out / "sweep.png", title)

@@ -168,6 +168,14 @@ def load_run(out: Path) -> tuple[Config, list[dict], int | None]:
     return make_config(config_file=out / "config.yaml"), spec["agents"], spec["chunk"]
 
 
+def write_csv(rows: list[dict], fields: list[str], path: Path) -> None:
+    """One CSV row per dict of `rows`, columns `fields`."""
+    with open(path, "w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=fields)
+        w.writeheader()
+        w.writerows(rows)
+
+
 def write_outputs(out: Path, config: Config, result, summary) -> None:
     if jax.process_index() != 0:  # one process of a multi-host run writes the files
         return

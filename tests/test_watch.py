@@ -107,13 +107,13 @@ def test_the_probe_report_scores_every_dimension_of_the_asked_agents(runs, tmp_p
     report = json.loads(out.read_text())
     assert report["state_names"] == ["x", "x_dot", "theta", "theta_dot"] and report["episodes"] == 2
     (row,) = report["agents"]
-    assert row["agent"] == 1 and row["label"] == "seed 1, K 0, beta 1"
+    assert row["agent"] == 1 and row["label"] == "seed=1, K=0, beta=1"
     mse, var = np.array(row["raw_mse_dims"]), np.array(row["state_var_dims"])
     assert row["test_steps"] >= 2 * 8  # two CartPole episodes of at least 8 steps
     np.testing.assert_allclose(mse.mean(), row["raw_mse"], rtol=1e-9)  # the dimensions make up the whole
     np.testing.assert_allclose(row["explained_dims"], 1 - mse / var, rtol=1e-9)
     assert all(-1 <= c <= 1 for c in row["corr_dims"])
-    assert f"agent 1 (seed 1, K 0, beta 1): MSE {row['raw_mse']:.4g}" in printed
+    assert f"agent 1 (seed=1, K=0, beta=1): MSE {row['raw_mse']:.4g}" in printed
     assert all(f"  {name} " in printed for name in report["state_names"]) and f"wrote {out}" in printed
 
 

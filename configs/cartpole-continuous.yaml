@@ -9,6 +9,7 @@ num_evals: 20
 eval_envs: 16
 k_max: 4
 beta: 100.0   # one CPU seed at 1M steps: g's MSE 0.150 at beta 1, 0.009 at 100, and 500 reached sooner (RESULTS.md, nineteenth session)
+last_action: false   # 2 CPU seeds: g read theta_dot without it (0.027, 0.003) and both ended at 500 either way (RESULTS.md, twenty-fourth session)
 lr: 3.0e-4
 gamma: 0.99
 max_grad_norm: 0.5

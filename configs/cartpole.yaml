@@ -8,7 +8,8 @@
 # (twentieth session, CPU): the cheaper setting for 300k env steps/s. Beta 100 ended pixel seeds 0 to 3 at
 # 500, 500, 500 and 142 (seeds 0 to 2 at beta 1: 455, 435, 215), g's MSE 0.03 to 0.06 against 0.21 to 0.24
 # (twenty-first session, CPU). With last_action seeds 0 to 3 ended at 500, 500, 480 and 500, 35 of their last
-# 40 evaluations at 475 or more against 19 without, and seeds 4 and 5 at 500 (twenty-second and twenty-third sessions, CPU).
+# 40 evaluations at 475 or more against 19 without, and seeds 4 to 7 at 500: 497.5 over seeds 0 to 7 (twenty-second to
+# twenty-fifth sessions, CPU).
 algo: ddqn
 image_size: 64
 frame_stack: 4

@@ -80,6 +80,9 @@ class Config:
     eps_start: float = _field(1.0, low=0.0, high=1.0, doc="initial exploration rate")
     eps_end: float = _field(0.05, low=0.0, high=1.0, doc="final exploration rate")
     eps_decay_steps: int = _field(50_000, low=1, doc="env steps of the linear epsilon decay")
+    eps_duration_max: int = _field(1, low=1, doc="longest hold of a random action (ez-greedy, psrl_jax.exploration); "
+                                   "1: plain epsilon-greedy")
+    eps_duration_mu: float = _field(2.0, low=0.0, doc="a random action is held n steps with P(n) ~ n^-mu, n <= eps_duration_max")
     # PPO
     rollout_len: int = _field(128, low=1, doc="steps per env per rollout")
     epochs: int = _field(4, low=1, doc="passes over each rollout")

@@ -1,12 +1,13 @@
 """Double DQN with PSRL-K, from pixels: one jitted `lax.scan`, vmappable over agents.
 
 make_train(config)(key, hparams) -> (TrainState, metrics). Each agent steps `num_envs`
-envs with epsilon-greedy actions, keeps a replay buffer of frames and true states on the
-device (`psrl_jax.replay`, which rebuilds frame stacks as it samples), and after
+envs with epsilon-greedy actions (each random action held for a random number of steps
+if `eps_duration_max` > 1: `psrl_jax.exploration`), keeps a replay buffer of frames and
+true states on the device (`psrl_jax.replay`, which rebuilds frame stacks as it samples), and after
 `train_every` vector steps takes one gradient step on
     ddqn_loss (adqn_loss for adqn) + beta * supervised_loss(g(o), s / state_scale),
 copying the online network to the target every `target_every` env steps. The buffer is
-first filled with `learning_starts` steps of uniformly random actions. The two-stage
+first filled with `learning_starts` steps of random actions (epsilon 1). The two-stage
 methods weight and freeze parts as `methods.phase` says; for repr-first the epsilon schedule
 starts when RL does, so its pretraining data come from random actions.
 """
@@ -17,7 +18,7 @@ import jax
 import jax.numpy as jnp
 import optax
 
-from psrl_jax import losses, methods
+from psrl_jax import exploration, losses, methods
 from psrl_jax.config import Config
 from psrl_jax.evaluate import make_evaluate
 from psrl_jax.loop import make_loop
@@ -60,12 +61,12 @@ def make_train(config: Config, progress=None):
         return config.eps_start + frac * (hp.eps_end - config.eps_start)
 
     def env_step(ts: TrainState, hp, eps, ph):
-        """One step of the E envs with epsilon-greedy actions; the transition goes to the buffer."""
+        """One step of the E envs with (ez-)epsilon-greedy actions; the transition goes to the buffer."""
         key, k_explore, k_random, k_env = jax.random.split(ts.key, 4)
         s = jax.vmap(env.true_state)(ts.env_state)  # the state behind the current frames
         q = net.apply(ts.params, ts.obs, hp.k, s, ph.state_input)["q"]
-        explore = jax.random.uniform(k_explore, (E,)) < eps
-        action = jnp.where(explore, jax.random.randint(k_random, (E,), 0, num_actions), jnp.argmax(q, -1))
+        action, hold = exploration.ez_greedy(k_explore, k_random, q, eps, ts.explore, config.eps_duration_mu,
+                                             config.eps_duration_max)
         obs, env_state, reward, terminated, truncated, _ = jax.vmap(env.step)(
             jax.random.split(k_env, E), ts.env_state, action)
         transition = {"obs": ts.obs, "action": action, "reward": reward * config.reward_scale,
@@ -73,7 +74,8 @@ def make_train(config: Config, progress=None):
         ret = ts.episode_return + reward
         done = jnp.logical_or(terminated, truncated)
         ts = ts.replace(obs=obs, env_state=env_state, buffer=buffer.add(ts.buffer, transition), key=key,
-                        env_steps=ts.env_steps + E, episode_return=jnp.where(done, 0.0, ret))
+                        env_steps=ts.env_steps + E, episode_return=jnp.where(done, 0.0, ret),
+                        explore=hold._replace(left=jnp.where(done, 0, hold.left)))
         return ts, (jnp.sum(jnp.where(done, ret, 0.0)), jnp.sum(done))
 
     def apply(params, x, hp, ph):
@@ -129,7 +131,8 @@ def make_train(config: Config, progress=None):
                    "truncated": jnp.bool_(False), "state": jnp.zeros(env.state_size, jnp.float32)}
         ts = TrainState(params=params, target_params=params, opt_state=optimizer(hp, 0).init(params),
                         env_state=env_state, obs=obs, buffer=buffer.init(example), key=key,
-                        env_steps=jnp.int32(0), updates=jnp.int32(0), episode_return=jnp.zeros(E))
+                        env_steps=jnp.int32(0), updates=jnp.int32(0), episode_return=jnp.zeros(E),
+                        explore=exploration.Hold.none(E))
         return ts
 
     def prefill(ts: TrainState, hp):

@@ -24,4 +24,5 @@ class TrainState:
     env_steps: jax.Array  # int32: environment steps taken
     updates: jax.Array  # int32: gradient updates made
     episode_return: jax.Array  # f32[E]: undiscounted return of each env's running episode
+    explore: Any = None  # DDQN's random actions being held (exploration.Hold, leaves [E]); None for PPO
     eval_key: jax.Array | None = None  # PRNG key of the held-out evaluation episodes (set by the loop)

@@ -49,9 +49,11 @@ def ez_greedy(k_start: jax.Array, k_action: jax.Array, q: jax.Array, eps, hold: 
     holding = hold.left > 0
     start = ~holding & (jax.random.uniform(k_start, (E,)) < eps)
     random_action = jax.random.randint(k_action, (E,), 0, A)
-    # A key of its own, so that the other draws are those of plain epsilon-greedy.
-    n = 1 + jax.random.categorical(jax.random.fold_in(k_start, 1), jnp.log(duration_probs(mu, max_duration)),
-                                   shape=(E,))
-    action = jnp.where(holding, hold.action, jnp.where(start, random_action, jnp.argmax(q, -1)))
-    left = jnp.where(start, n - 1, jnp.maximum(hold.left - 1, 0))
-    return action.astype(jnp.int32), Hold(action.astype(jnp.int32), left.astype(jnp.int32))
+    if max_duration == 1:  # every hold is this step alone: no draw on the hot path of plain epsilon-greedy
+        n = 1
+    else:  # a key of its own, so that the other draws are those of plain epsilon-greedy
+        n = 1 + jax.random.categorical(jax.random.fold_in(k_start, 1), jnp.log(duration_probs(mu, max_duration)),
+                                       shape=(E,))
+    action = jnp.where(holding, hold.action, jnp.where(start, random_action, jnp.argmax(q, -1))).astype(jnp.int32)
+    left = jnp.where(start, n - 1, jnp.maximum(hold.left - 1, 0)).astype(jnp.int32)
+    return action, Hold(action, left)

@@ -3,7 +3,7 @@
 algo: ppo
 image_size: 64
 frame_stack: 4
-total_steps: 2000000
+total_steps: 1000000   # the true state is level from 491k (8 CPU seeds); 5 CPU runs of pixel PSRL-0 at 1M and beta 100 (seeds 0 to 2) reached 500 by 541k and ended there (RESULTS.md)
 num_envs: 64
 num_evals: 20
 eval_envs: 16

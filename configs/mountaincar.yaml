@@ -1,8 +1,8 @@
 # MountainCar-v0 from pixels with DDQN (the paper's algorithm for few discrete actions).
 # RL settings from the true state on the CPU: with ez-greedy exploration (eps_duration_*), rl-zoo's
 # lr, gamma, target period and buffer reached the flag on 16 of 16 seeds in 300k env steps, against
-# 0 of 8 with plain epsilon-greedy; from pixels PSRL-0 reached it on 2 of 2 CPU seeds (RESULTS.md,
-# twenty-sixth session). Not yet run on the GPU.
+# 0 of 8 with plain epsilon-greedy; from pixels PSRL-0 reached it on 4 of 4 CPU seeds (RESULTS.md,
+# twenty-sixth and twenty-seventh sessions). Not yet run on the GPU.
 algo: ddqn
 image_size: 64
 frame_stack: 4

@@ -1,5 +1,5 @@
 # Reacher (MJX) from pixels with PPO (the paper's algorithm for continuous actions).
-# Not yet tuned on the GPU: a starting point from the Pendulum config.
+# Not yet tuned on the GPU: a starting point from the Pendulum config, with beta from a CPU run.
 algo: ppo
 image_size: 64
 frame_stack: 4
@@ -8,7 +8,7 @@ num_envs: 64
 num_evals: 20
 eval_envs: 16
 k_max: 4
-beta: 1.0
+beta: 100.0   # one CPU seed (seed 1): g's MSE 0.32 at beta 1, 0.027 at 100 (velocities read), and a higher curve (RESULTS.md, twenty-eighth session)
 lr: 3.0e-4
 gamma: 0.95
 max_grad_norm: 0.5

@@ -661,7 +661,8 @@ def report(data: dict[str, dict], table: list[dict], timing: dict) -> str:
             text.append("")
     text.append("## Table 1\n\n" + (table1_markdown(table) if table else "Not run.\n"))
     text.append("## Timing\n\nWall time of each cell (the invocations that trained it), compile and training "
-                "time from its summary; a compile marked ahead ran while the cell before it trained.\n\n| env | cell | status | agents | compile s | run s | wall s |\n"
+                "time from its summary; a compile marked ahead ran while the cell before it trained. Each env's "
+                "'all' row names the card its psrl cell ran on.\n\n| env | cell | status | agents | compile s | run s | wall s |\n"
                 "| --- | --- | --- | --- | --- | --- | --- |")
     for env, entry in timing["envs"].items():
         for cell, t in entry["cells"].items():
@@ -669,7 +670,8 @@ def report(data: dict[str, dict], table: list[dict], timing: dict) -> str:
                         f"{' (ahead)' if t.get('compiled_ahead') else ''} | "
                         f"{t.get('run_s', float('nan')):.1f} | {t['wall_s']:.1f} |")
         text.append(f"| {env} | probe | | | | | {entry.get('probe_s', 0.0):.1f} |")
-        text.append(f"| **{env}** | **all** | | | | | **{entry['wall_s']:.1f}** |")
+        device = (data.get(env) or {}).get("device") or ""  # envs may have run on different cards
+        text.append(f"| **{env}** | **all** | {device} | | | | **{entry['wall_s']:.1f}** |")
     text.append(f"| **all envs** | | | | | | **{sum(e['wall_s'] for e in timing['envs'].values()):.1f}** |")
     return "\n".join(text) + "\n"
 

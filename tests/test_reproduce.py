@@ -99,6 +99,8 @@ def test_every_output_is_written(grid):
     assert "Not run." in acrobot and set(re.findall(r"\| (agrees|does not agree|no signal|not run) \|", acrobot)) == {"not run"}
     solved = re.search(r"PSRL-0 solves CartPole-v1 .*\| PSRL-0 final return ([\d.]+) \+- [\d.]+ \| (.+) \|", report)
     assert float(solved[1]) < 475 and solved[2] == "does not agree"  # 160 env steps: far from solved
+    device = json.loads((out / "cartpole" / "psrl" / "summary.json").read_text())["device"]
+    assert f"| **cartpole** | **all** | {device} |" in report  # each env's card, as envs may run on different ones
 
 
 def test_a_rerun_skips_finished_cells(grid, monkeypatch):

@@ -25,7 +25,7 @@ from psrl_jax.loop import make_loop
 from psrl_jax.methods import METHODS
 from psrl_jax.networks import QNetwork, Torso, keep_frozen
 from psrl_jax.replay import make_replay
-from psrl_jax.train_state import TrainState
+from psrl_jax.train_state import TrainState, make_optimizer
 
 
 def budget(config: Config) -> dict:
@@ -49,9 +49,7 @@ def make_train(config: Config, progress=None):
     buffer = make_replay(config.buffer_size, E, config.batch_size, config.frame_stack if method.pixels else None,
                          config.keep_terminal)
 
-    def optimizer(hp, env_steps):
-        lr = hp.learning_rate(env_steps / config.total_steps)
-        return optax.chain(optax.clip_by_global_norm(config.max_grad_norm), optax.adam(lr))
+    optimizer = make_optimizer(config.max_grad_norm, config.total_steps)
 
     def phase(hp, env_steps) -> methods.Phase:
         return methods.phase(method, hp.pretrain_frac, env_steps / config.total_steps)

@@ -24,7 +24,7 @@ from psrl_jax.evaluate import make_evaluate
 from psrl_jax.loop import make_loop
 from psrl_jax.methods import METHODS
 from psrl_jax.networks import ActorCritic, Torso, keep_frozen
-from psrl_jax.train_state import TrainState
+from psrl_jax.train_state import TrainState, make_optimizer
 
 
 def budget(config: Config) -> dict:
@@ -50,9 +50,7 @@ def make_train(config: Config, progress=None):
     def to_env(action):
         return action if discrete else jnp.clip(action, -1.0, 1.0) * space.high
 
-    def optimizer(hp, env_steps):
-        lr = hp.learning_rate(env_steps / config.total_steps)
-        return optax.chain(optax.clip_by_global_norm(config.max_grad_norm), optax.adam(lr, eps=1e-5))
+    optimizer = make_optimizer(config.max_grad_norm, config.total_steps, adam_eps=1e-5)
 
     def phase(hp, env_steps) -> methods.Phase:
         return methods.phase(method, hp.pretrain_frac, env_steps / config.total_steps)

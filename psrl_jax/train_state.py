@@ -9,6 +9,7 @@ from __future__ import annotations
 from typing import Any
 
 import jax
+import optax
 from flax import struct
 
 
@@ -26,3 +27,16 @@ class TrainState:
     episode_return: jax.Array  # f32[E]: undiscounted return of each env's running episode
     explore: Any = None  # DDQN's random actions being held (exploration.Hold, leaves [E]); None for PPO
     eval_key: jax.Array | None = None  # PRNG key of the held-out evaluation episodes (set by the loop)
+
+
+def make_optimizer(max_grad_norm: float, total_steps: int, adam_eps: float = 1e-8):
+    """-> optimizer(hp, env_steps): the gradient transformation of `TrainState.opt_state`,
+    global-norm clipping then Adam at `hp.learning_rate(env_steps / total_steps)`. It is built
+    per update because the step size is traced (it may differ per agent under vmap and decays
+    with training); its state does not depend on the step size, so `init` at any step works."""
+
+    def optimizer(hp, env_steps) -> optax.GradientTransformation:
+        lr = hp.learning_rate(env_steps / total_steps)
+        return optax.chain(optax.clip_by_global_norm(max_grad_norm), optax.adam(lr, eps=adam_eps))
+
+    return optimizer

@@ -3,8 +3,9 @@
     python -m psrl_jax.reproduce                                  # six envs, 8 seeds, configs/<env>.yaml budgets
     python -m psrl_jax.reproduce --envs cartpole,pendulum --seeds 4 --out results/
     python -m psrl_jax.reproduce --envs cartpole --seeds 2 --total-steps 20000 --set image_size=32
+    python -m psrl_jax.reproduce --envs reacher --cells psrl     # one cell first: Table 1's, probed
 
-Per env, six cells, each one compiled program vmapped over seeds (and its grid), each a
+Per env, six cells (`--cells` picks some), each one compiled program vmapped over seeds (and its grid), each a
 training run folder out/<env>/<cell>/ as `psrl_jax.train` writes it:
     true-state, e2e, adqn (DDQN envs) or appo (PPO envs),
     psrl          K in {0, 1, 2, 4} x beta in {0, config beta}: PSRL-K, and E2E-(K+n) (beta 0),
@@ -96,12 +97,14 @@ def plan(env: str, overrides: dict) -> list[Cell]:
 
 def check_folder(folder: Path, config: Config, agents: list[dict]) -> None:
     """Refuse a cell folder that holds a run of another config or other agents: skipping or
-    resuming it would mix two experiments."""
+    resuming it would mix two experiments. checkpoint_every may differ: it decides only when the
+    run is saved (runner.execute), never what it computes."""
     if not (folder / "run.json").is_file():
         return
     old_config, old_agents, _ = train.load_run(folder)
     old = to_dict(old_config)
-    changed = [f"{k} {old[k]!r} there, {v!r} now" for k, v in to_dict(config).items() if old[k] != v]
+    changed = [f"{k} {old[k]!r} there, {v!r} now" for k, v in to_dict(config).items()
+               if old[k] != v and k != "checkpoint_every"]  # when to save is not part of the experiment
     if old_agents != json.loads(json.dumps(agents)):
         changed.append("other agents (seeds or grid)")
     if changed:
@@ -178,10 +181,25 @@ def probe_env(env_dir: Path) -> None:
                                                        "agents": rows}, indent=1))
 
 
+def select(env: str, cells: list[Cell], names: list[str] | None) -> list[Cell]:
+    """The cells of `env` named in `names` (None: all), in the plan's order. Raises ConfigError."""
+    if names is None:
+        return cells
+    for name in names:
+        if name not in CELLS:
+            raise ConfigError(f"unknown cell {name!r}; valid cells: {', '.join(CELLS)}")
+    chosen = [c for c in cells if c.name in names]
+    if not chosen:
+        raise ConfigError(f"none of the cells {', '.join(names)} is one of {env}'s "
+                          f"({', '.join(c.name for c in cells)})")
+    return chosen
+
+
 def run(env_names: list[str], seeds: int, out: str | Path, overrides: dict | None = None,
-        progress: bool = True) -> dict:
-    """Train every cell of every env (skipping finished ones), then probe each env's psrl cell
-    (once); each cell after the first compiles while the one before it trains. -> the timing,
+        progress: bool = True, cells: list[str] | None = None) -> dict:
+    """Train every cell of every env (skipping finished ones), or those named in `cells`, then
+    probe each env's psrl cell once it has finished (once); each cell after the first compiles
+    while the one before it trains. -> the timing,
     also in out/timing.json. Every cell is planned and its folder checked before anything
     compiles (ConfigError). A cell that fails (non-finite values, too
     little memory) is recorded as failed and the others go on; runner.Interrupted stops the
@@ -189,8 +207,8 @@ def run(env_names: list[str], seeds: int, out: str | Path, overrides: dict | Non
     out = Path(out)
     if seeds < 1:
         raise ConfigError(f"--seeds must be >= 1; got {seeds}")
-    plans = {env: [(cell, train.agent_grid(cell.config, cell.grid, seeds)) for cell in plan(env, dict(overrides or {}))]
-             for env in env_names}
+    plans = {env: [(cell, train.agent_grid(cell.config, cell.grid, seeds))
+                   for cell in select(env, plan(env, dict(overrides or {})), cells)] for env in env_names}
     for env, cells in plans.items():
         for cell, agents in cells:
             check_folder(out / env / cell.name, cell.config, agents)
@@ -693,6 +711,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--envs", default=",".join(ENVS), help=f"comma list of envs (default all: {','.join(ENVS)})")
     p.add_argument("--seeds", type=int, default=8, help="seeds per method and grid point, vmapped")
     p.add_argument("--out", default="results", help="output folder (default results/)")
+    p.add_argument("--cells", default=None, help=f"comma list of cells to run (default all: {', '.join(CELLS)}; "
+                   "adqn is the DDQN envs', appo the PPO envs')")
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                    help="override a config key for every env and method (repeatable)")
     p.add_argument("--total-steps", type=int, default=None, help="env steps per agent (default: each env's config)")
@@ -711,7 +731,8 @@ def main(argv=None) -> int:
             overrides["total_steps"] = a.total_steps
         t0 = time.perf_counter()
         with runner.keep_compiled(Path(a.out) / "xla-cache"):
-            run(names, a.seeds, a.out, overrides, not a.no_progress)
+            cells = None if a.cells is None else [c.strip() for c in a.cells.split(",")]
+            run(names, a.seeds, a.out, overrides, not a.no_progress, cells)
     except ConfigError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2

@@ -119,6 +119,24 @@ def test_a_rerun_skips_finished_cells(grid, monkeypatch):
     assert (out / "report.md").is_file()  # the outputs are written again from the cells' files
 
 
+def test_cells_picks_the_cells_to_run(grid, monkeypatch):
+    out, args = grid
+    summary = out / "cartpole" / "true-state" / "summary.json"
+    kept = summary.read_text()
+    summary.unlink()  # unfinished, but not picked: left as it is
+
+    def refuse(*_, **__):
+        raise AssertionError("a cell that was not picked was trained")
+
+    monkeypatch.setattr(train, "execute", refuse)
+    try:
+        code, printed = _main([*args, "--cells", "psrl,e2e"])
+    finally:
+        summary.write_text(kept)
+    assert code == 0, printed
+    assert re.findall(r"^\[(\d)/(\d)\] cartpole / (\S+):", printed, re.M) == [("1", "2", "e2e"), ("2", "2", "psrl")]
+
+
 def test_an_unfinished_cell_is_resumed(grid):
     out, args = grid
     folder = out / "cartpole" / "true-state"
@@ -233,6 +251,8 @@ def test_a_changed_experiment_is_refused(grid, capsys):
     err = capsys.readouterr().err.strip()
     assert re.fullmatch(r"error: .*true-state holds a run of another experiment \(total_steps 160 there, 192 now\)"
                         r"; delete it or choose another --out", err)
+    code, printed = _main([*args, "--set", "checkpoint_every=1"])  # when to save is not the experiment
+    assert code == 0 and printed.count("finished earlier: skipped") == 6
 
 
 @pytest.mark.parametrize("args,message", [
@@ -241,6 +261,8 @@ def test_a_changed_experiment_is_refused(grid, capsys):
     (["--seeds", "0"], "--seeds must be >= 1; got 0"),
     (["--set", "method=e2e"], "--set method=... does not apply: reproduce runs every method"),
     (["--set", "lrate=0.1"], "unknown config key 'lrate'"),
+    (["--cells", "psrl,ppo"], "unknown cell 'ppo'; valid cells: true-state, e2e, adqn, appo, psrl"),
+    (["--cells", "appo"], "none of the cells appo is one of cartpole's (true-state, e2e, psrl, adqn,"),
 ])
 def test_bad_input_exits_with_a_one_line_error(args, message, capsys, tmp_path):
     assert reproduce.main(["--envs", "cartpole", "--out", str(tmp_path), *args]) == 2

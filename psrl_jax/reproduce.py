@@ -5,8 +5,8 @@
     python -m psrl_jax.reproduce --envs cartpole --seeds 2 --total-steps 20000 --set image_size=32
     python -m psrl_jax.reproduce --envs reacher --cells psrl     # one cell first: Table 1's, probed
 
-Per env, six cells (`--cells` picks some), each one compiled program vmapped over seeds (and its grid), each a
-training run folder out/<env>/<cell>/ as `psrl_jax.train` writes it:
+Per env, six cells (`--cells` picks some), each one compiled program vmapped over seeds (and
+its grid), each a training run folder out/<env>/<cell>/ as `psrl_jax.train` writes it:
     true-state, e2e, adqn (DDQN envs) or appo (PPO envs),
     psrl          K in {0, 1, 2, 4} x beta in {0, config beta}: PSRL-K, and E2E-(K+n) (beta 0),
     repr-first, policy-first    pretrain_frac in {0.5, 0.25, 0.1}.

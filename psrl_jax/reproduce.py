@@ -196,8 +196,8 @@ def select(env: str, cells: list[Cell], names: list[str] | None) -> list[Cell]:
 
 
 def run(env_names: list[str], seeds: int, out: str | Path, overrides: dict | None = None,
-        progress: bool = True, cells: list[str] | None = None) -> dict:
-    """Train every cell of every env (skipping finished ones), or those named in `cells`, then
+        progress: bool = True, cell_names: list[str] | None = None) -> dict:
+    """Train every cell of every env (skipping finished ones), or those named in `cell_names`, then
     probe each env's psrl cell once it has finished (once); each cell after the first compiles
     while the one before it trains. -> the timing,
     also in out/timing.json. Every cell is planned and its folder checked before anything
@@ -208,7 +208,7 @@ def run(env_names: list[str], seeds: int, out: str | Path, overrides: dict | Non
     if seeds < 1:
         raise ConfigError(f"--seeds must be >= 1; got {seeds}")
     plans = {env: [(cell, train.agent_grid(cell.config, cell.grid, seeds))
-                   for cell in select(env, plan(env, dict(overrides or {})), cells)] for env in env_names}
+                   for cell in select(env, plan(env, dict(overrides or {})), cell_names)] for env in env_names}
     for env, cells in plans.items():
         for cell, agents in cells:
             check_folder(out / env / cell.name, cell.config, agents)

@@ -104,7 +104,7 @@ def check_folder(folder: Path, config: Config, agents: list[dict]) -> None:
     old_config, old_agents, _ = train.load_run(folder)
     old = to_dict(old_config)
     changed = [f"{k} {old[k]!r} there, {v!r} now" for k, v in to_dict(config).items()
-               if old[k] != v and k != "checkpoint_every"]  # when to save is not part of the experiment
+               if old[k] != v and k != "checkpoint_every"]
     if old_agents != json.loads(json.dumps(agents)):
         changed.append("other agents (seeds or grid)")
     if changed:

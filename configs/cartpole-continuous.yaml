@@ -1,5 +1,5 @@
 # Continuous CartPole from pixels with PPO (the paper's algorithm for continuous actions).
-# Not yet tuned on the GPU: a starting point from the Pendulum config, with beta from a CPU run.
+# A starting point from the Pendulum config, with beta from a CPU run and last_action from the GPU grid.
 algo: ppo
 image_size: 64
 frame_stack: 4
@@ -9,7 +9,7 @@ num_evals: 20
 eval_envs: 16
 k_max: 4
 beta: 100.0   # one CPU seed at 1M steps: g's MSE 0.150 at beta 1, 0.009 at 100, and 500 reached sooner (RESULTS.md, nineteenth session)
-last_action: false   # 2 CPU seeds: g read theta_dot without it (0.027, 0.003) and both ended at 500 either way (RESULTS.md, twenty-fourth session)
+last_action: true   # the 8-seed grid on an H100 (thirty-eighth session): PSRL-0's g 8 times closer to s (0.00072 against 0.0056) and AUC 433 against 401 (REPRODUCTION.md)
 lr: 3.0e-4
 gamma: 0.99
 max_grad_norm: 0.5

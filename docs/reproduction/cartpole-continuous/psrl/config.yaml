@@ -3,7 +3,7 @@ method: psrl
 algo: ppo
 image_size: 64
 frame_stack: 4
-last_action: false
+last_action: true
 total_steps: 1000000
 num_envs: 64
 num_evals: 20

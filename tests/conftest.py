@@ -4,10 +4,12 @@ It starts empty each session and is deleted after it: nothing carries between ru
 about a fifth of the suite's time on a 2-core CPU (BENCHMARKS.md). `make test`'s pytest-xdist
 workers share it, and the flags below, with the process that starts them.
 
-The session also compiles with LLVM's optimisation level 1 (XLA's default is 2): the test
-programs are tiny, so compiling costs more than running. It took the suite from 12m47s to
-10m01s there. Level 0 was faster still, but changed one sharded agent's rounding. Users' runs
-keep XLA's default."""
+The session also compiles cheaper code: the test programs are tiny, so compiling costs more
+than running. LLVM's optimisation level 0 (XLA's default is 2) with XLA's older CPU fusion
+emitters (`--xla_cpu_use_fusion_emitters=false`) took the suite from 11m51s (level 1, the
+emitters on) to 6m01s there (BENCHMARKS.md). Level 0 with the emitters on had changed one
+sharded agent's rounding; with them off it passes. Both flags exist in jaxlib 0.10.2; XLA
+stops at a flag it does not know. Users' runs keep XLA's defaults."""
 
 from __future__ import annotations
 
@@ -26,7 +28,8 @@ def pytest_configure(config):
         os.environ["PSRL_JAX_TEST_CACHE"] = tempfile.mkdtemp(prefix="psrl-jax-xla-cache-")
         _CACHE.append(os.environ["PSRL_JAX_TEST_CACHE"])  # this process made it, so it deletes it
         # cheaper code generation: the tiny programs here take longer to compile than to run
-        os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "") + " --xla_backend_optimization_level=1").strip()
+        cheap = " --xla_backend_optimization_level=0 --xla_cpu_use_fusion_emitters=false"
+        os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "") + cheap).strip()
     settings = {"jax_compilation_cache_dir": os.environ["PSRL_JAX_TEST_CACHE"],
                 "jax_persistent_cache_min_compile_time_secs": 0.0,  # the tiny programs too
                 "jax_persistent_cache_min_entry_size_bytes": -1}

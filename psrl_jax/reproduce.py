@@ -4,6 +4,7 @@
     python -m psrl_jax.reproduce --envs cartpole,pendulum --seeds 4 --out results/
     python -m psrl_jax.reproduce --envs cartpole --seeds 2 --total-steps 20000 --set image_size=32
     python -m psrl_jax.reproduce --envs reacher --cells psrl     # one cell first: Table 1's, probed
+    python -m psrl_jax.reproduce --merge machine-a/results machine-b/results --out results/   # parts made one
 
 Per env, six cells (`--cells` picks some), each one compiled program vmapped over seeds (and
 its grid), each a training run folder out/<env>/<cell>/ as `psrl_jax.train` writes it:
@@ -27,6 +28,8 @@ files (so a rerun that trains nothing writes them again), writes:
     out/xla-cache/                  the compiled programs, which a rerun on the same machine loads
                                     (runner.keep_compiled; safe to delete)
 Figures and rows cover every env folder under out, not only the envs of this invocation.
+`--merge DIR ...` trains nothing: it copies the finished cells of other results folders into out
+(`merge`), then writes the figures, table and report of everything there.
 """
 
 from __future__ import annotations
@@ -34,6 +37,7 @@ from __future__ import annotations
 import argparse
 import csv
 import json
+import shutil
 import sys
 import threading
 import time
@@ -181,13 +185,18 @@ def probe_env(env_dir: Path) -> None:
                                                        "agents": rows}, indent=1))
 
 
+def check_cells(names: list[str]) -> None:
+    """ConfigError for a name that is no cell's."""
+    for name in names:
+        if name not in CELLS:
+            raise ConfigError(f"unknown cell {name!r}; valid cells: {', '.join(CELLS)}")
+
+
 def select(env: str, cells: list[Cell], names: list[str] | None) -> list[Cell]:
     """The cells of `env` named in `names` (None: all), in the plan's order. Raises ConfigError."""
     if names is None:
         return cells
-    for name in names:
-        if name not in CELLS:
-            raise ConfigError(f"unknown cell {name!r}; valid cells: {', '.join(CELLS)}")
+    check_cells(names)
     chosen = [c for c in cells if c.name in names]
     if not chosen:
         raise ConfigError(f"none of the cells {', '.join(names)} is one of {env}'s "
@@ -254,6 +263,66 @@ def run(env_names: list[str], seeds: int, out: str | Path, overrides: dict | Non
             entry["probe_s"] = time.perf_counter() - t0
             save_timing(out, timing)
     return timing
+
+
+def _experiment(folder: Path) -> tuple[dict, list[int]]:
+    """A cell's config as written, less what differs between the cells of one experiment (method,
+    checkpoint_every), and the seeds of its agents."""
+    config = yaml.safe_load((folder / "config.yaml").read_text())
+    seeds = sorted({a["seed"] for a in json.loads((folder / "run.json").read_text())["agents"]})
+    return {k: v for k, v in config.items() if k not in ("method", "checkpoint_every")}, seeds
+
+
+def merge(sources: list[str | Path], out: str | Path, env_names=ENVS, cell_names=None) -> list[str]:
+    """Copy the finished cells of other results folders into `out`, for a grid run in parts on
+    several machines: each cell folder whole, with its entry in timing.json (and the probe's, with
+    a psrl cell). Unfinished cells (no summary.json) are left where they are. Everything is checked
+    before anything is copied (ConfigError): a cell that `out` or an earlier source holds already is
+    refused, and so is one whose config or seeds differ from those of the env's other cells, which
+    the report sets side by side. -> the cells copied, as "env/cell"."""
+    out = Path(out)
+    incoming = {}  # (env, cell) -> its folder
+    for source in map(Path, sources):
+        if not source.is_dir():
+            raise ConfigError(f"--merge: {source} is not a folder")
+        if source.resolve() == out.resolve():
+            raise ConfigError(f"--merge: {source} is the --out folder itself")
+        for env in env_names:
+            for cell in cell_names or CELLS:
+                folder = source / env / cell
+                if not (folder / "summary.json").is_file():
+                    continue
+                if (env, cell) in incoming or (out / env / cell).exists():
+                    there = incoming.get((env, cell), out / env / cell)
+                    raise ConfigError(f"--merge: {env}/{cell} is in {there} and in {source}; delete one of them")
+                incoming[(env, cell)] = folder
+    if not incoming:
+        raise ConfigError(f"--merge: no finished cell of {', '.join(env_names)} in {', '.join(map(str, sources))}")
+    for env in {env for env, _ in incoming}:
+        cells = {c: out / env / c for c in CELLS if (out / env / c / "run.json").is_file()}
+        cells.update({c: folder for (e, c), folder in incoming.items() if e == env})
+        (first, reference), *others = cells.items()
+        config0, seeds0 = _experiment(reference)
+        for cell, folder in others:
+            config, seeds = _experiment(folder)
+            changed = [f"{k} {config0.get(k)!r} in {first}, {config.get(k)!r} in {cell}"
+                       for k in sorted(set(config) | set(config0)) if config.get(k) != config0.get(k)]
+            if seeds != seeds0:
+                changed.append(f"seeds {seeds0} in {first}, {seeds} in {cell}")
+            if changed:
+                raise ConfigError(f"--merge: {env}'s cells ran other experiments ({'; '.join(changed)}): "
+                                  f"{reference} and {folder}")
+    timing = load_timing(out)
+    for (env, cell), folder in incoming.items():
+        shutil.copytree(folder, out / env / cell)
+        source = load_timing(folder.parent.parent)["envs"].get(env, {})
+        entry = timing["envs"].setdefault(env, {"cells": {}})
+        if cell in source.get("cells", {}):
+            entry["cells"][cell] = source["cells"][cell]
+        if cell == "psrl" and "probe_s" in source:
+            entry["probe_s"] = source["probe_s"]
+    save_timing(out, timing)
+    return [f"{env}/{cell}" for env, cell in incoming]
 
 
 # Reading results back --------------------------------------------------------------------
@@ -709,7 +778,7 @@ def write_results(out: str | Path) -> list[Path]:
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="python -m psrl_jax.reproduce", description=__doc__.split("\n")[0])
     p.add_argument("--envs", default=",".join(ENVS), help=f"comma list of envs (default all: {','.join(ENVS)})")
-    p.add_argument("--seeds", type=int, default=8, help="seeds per method and grid point, vmapped")
+    p.add_argument("--seeds", type=int, default=None, help="seeds per method and grid point, vmapped (default 8)")
     p.add_argument("--out", default="results", help="output folder (default results/)")
     p.add_argument("--cells", default=None, help=f"comma list of cells to run (default all: {', '.join(CELLS)}; "
                    "adqn is the DDQN envs', appo the PPO envs')")
@@ -717,6 +786,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="override a config key for every env and method (repeatable)")
     p.add_argument("--total-steps", type=int, default=None, help="env steps per agent (default: each env's config)")
     p.add_argument("--no-progress", action="store_true", help="no progress bars")
+    p.add_argument("--merge", nargs="+", default=None, metavar="DIR",
+                   help="train nothing: copy the finished cells of these results folders (of --envs and --cells) "
+                        "into --out, then write the results of everything there")
     return p
 
 
@@ -729,10 +801,19 @@ def main(argv=None) -> int:
         overrides = parse_overrides(a.set)
         if a.total_steps is not None:
             overrides["total_steps"] = a.total_steps
+        cells = None if a.cells is None else [c.strip() for c in a.cells.split(",")]
         t0 = time.perf_counter()
-        with runner.keep_compiled(Path(a.out) / "xla-cache"):
-            cells = None if a.cells is None else [c.strip() for c in a.cells.split(",")]
-            run(names, a.seeds, a.out, overrides, not a.no_progress, cells)
+        if a.merge is not None:
+            if overrides or a.seeds is not None:
+                raise ConfigError("--merge trains nothing: it takes --envs, --cells and --out, "
+                                  "not --seeds, --set or --total-steps")
+            check_cells(cells or [])
+            merged = merge(a.merge, a.out, names, cells)
+            done = f"merged {len(merged)} cell(s) ({', '.join(merged)})"
+        else:
+            with runner.keep_compiled(Path(a.out) / "xla-cache"):
+                run(names, 8 if a.seeds is None else a.seeds, a.out, overrides, not a.no_progress, cells)
+            done = f"{len(names)} env(s) in {time.perf_counter() - t0:.0f} s"
     except ConfigError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
@@ -742,7 +823,7 @@ def main(argv=None) -> int:
     if jax.process_index() != 0:  # one process of a multi-host run writes the files
         return 0
     written = write_results(a.out)
-    print(f"{len(names)} env(s) in {time.perf_counter() - t0:.0f} s; wrote {a.out}/: timing.json, "
+    print(f"{done}; wrote {a.out}/: timing.json, "
           + ", ".join(str(p.relative_to(a.out)) for p in written))
     failed = [(env, cell) for env, e in load_timing(Path(a.out))["envs"].items()
               for cell, t in e["cells"].items() if t["status"] == "failed"]

@@ -255,6 +255,43 @@ def test_a_changed_experiment_is_refused(grid, capsys):
     assert code == 0 and printed.count("finished earlier: skipped") == 6
 
 
+def test_a_grid_run_in_two_parts_merges_into_the_grid_run_whole(grid, tmp_path, capsys):
+    """The grid's cells split between two folders (as two machines would leave them), merged into a
+    third: the same cells, timing, Table 1 and report as the grid's own folder."""
+    out, _ = grid
+    parts = {"a": ["true-state", "e2e", "psrl"], "b": ["adqn", "repr-first", "policy-first"]}
+    for part, cells in parts.items():
+        (tmp_path / part).mkdir()
+        shutil.copy(out / "timing.json", tmp_path / part)
+        for cell in cells:
+            shutil.copytree(out / "cartpole" / cell, tmp_path / part / "cartpole" / cell)
+    (tmp_path / "b" / "cartpole" / "psrl").mkdir()  # unfinished (no summary.json): not merged
+    merged = tmp_path / "merged"
+    code, printed = _main(["--merge", str(tmp_path / "a"), str(tmp_path / "b"), "--out", str(merged)])
+    assert code == 0, printed
+    assert printed.startswith("merged 6 cell(s) (cartpole/true-state, cartpole/e2e, cartpole/psrl, cartpole/adqn,")
+    for cell in CELLS:
+        for name in ("metrics.csv", "summary.json", "config.yaml"):
+            assert (merged / "cartpole" / cell / name).read_bytes() == (out / "cartpole" / cell / name).read_bytes()
+    assert json.loads((merged / "timing.json").read_text()) == json.loads((out / "timing.json").read_text())
+    reproduce.write_results(out)  # the whole grid's, from its files as they are now
+    for name in ("table1.csv", "table1_dims.csv", "report.md"):
+        assert (merged / name).read_text() == (out / name).read_text(), name
+
+    capsys.readouterr()
+    assert reproduce.main(["--merge", str(tmp_path / "a"), "--out", str(merged)]) == 2  # cells merged already
+    assert capsys.readouterr().err == (f"error: --merge: cartpole/true-state is in {merged / 'cartpole' / 'true-state'}"
+                                       f" and in {tmp_path / 'a'}; delete one of them\n")
+    config = tmp_path / "b" / "cartpole" / "adqn" / "config.yaml"
+    config.write_text(config.read_text().replace("gamma: 0.99", "gamma: 0.9"))
+    shutil.rmtree(merged / "cartpole" / "adqn")
+    before = sorted(merged.rglob("*"))
+    assert reproduce.main(["--merge", str(tmp_path / "b"), "--out", str(merged), "--cells", "adqn"]) == 2
+    assert "error: --merge: cartpole's cells ran other experiments (gamma 0.99 in true-state, 0.9 in adqn)" \
+        in capsys.readouterr().err
+    assert sorted(merged.rglob("*")) == before  # refused before anything was copied
+
+
 @pytest.mark.parametrize("args,message", [
     (["--envs", "cartpole,pong"], "unknown env 'pong'; valid envs: cartpole, cartpole-continuous"),
     (["--envs", ""], "unknown env ''"),
@@ -263,6 +300,9 @@ def test_a_changed_experiment_is_refused(grid, capsys):
     (["--set", "lrate=0.1"], "unknown config key 'lrate'"),
     (["--cells", "psrl,ppo"], "unknown cell 'ppo'; valid cells: true-state, e2e, adqn, appo, psrl"),
     (["--cells", "appo"], "none of the cells appo is one of cartpole's (true-state, e2e, psrl, adqn,"),
+    (["--merge", "elsewhere", "--seeds", "2"], "--merge trains nothing: it takes --envs, --cells and --out, not"),
+    (["--merge", "elsewhere"], "--merge: elsewhere is not a folder"),
+    (["--merge", ".", "--cells", "ppo"], "unknown cell 'ppo'; valid cells: "),
 ])
 def test_bad_input_exits_with_a_one_line_error(args, message, capsys, tmp_path):
     assert reproduce.main(["--envs", "cartpole", "--out", str(tmp_path), *args]) == 2

@@ -18,7 +18,7 @@ import jax
 import numpy as np
 import pytest
 
-from psrl_jax import checkpoint, probe, reproduce, runner, train
+from psrl_jax import checkpoint, paper, probe, reproduce, runner, train
 from psrl_jax.config import DEFAULT_ALGO, make_config
 
 TINY_DDQN = {"image_size": 16, "frame_stack": 2, "conv": [[8, 4, 2]], "hidden": 16, "num_envs": 2, "num_evals": 2,
@@ -90,9 +90,9 @@ def test_every_output_is_written(grid):
     assert "## PSRL-0's g per dimension of s" in table1_md and "| CartPole | theta_dot | 2 |" in table1_md
     report = (out / "report.md").read_text()
     assert [h for h in re.findall(r"^## (.+?)(?: \(|$)", report, re.M)] == \
-        [reproduce.TITLES[e] for e in reproduce.ENVS] + ["Table 1", "Timing"]
+        [paper.TITLES[e] for e in paper.ENVS] + ["Table 1", "Timing"]
     verdicts = re.findall(r"\| (agrees|does not agree|no signal|not run) \|$", report, re.M)
-    claims = [c for env in reproduce.ENVS for part in reproduce.paper_claims(env, DEFAULT_ALGO[env]).values()
+    claims = [c for env in paper.ENVS for part in paper.paper_claims(env, DEFAULT_ALGO[env]).values()
               for c in part]
     assert len(verdicts) == len(claims)  # every claim of every env has its verdict
     acrobot = report.split("## Acrobot")[1].split("## CartPole")[0]
@@ -217,16 +217,16 @@ def test_verdicts_follow_the_numbers():
     def curves(**returns):
         return {"curves": {m: {"return": np.array(r, float)} for m, r in returns.items()}, "probe": None}
 
-    claim = reproduce.Claim("x", [("better", "PSRL-0", "E2E")])
-    assert reproduce.verdict(claim, curves(**{"PSRL-0": [[5, 9], [6, 10]], "E2E": [[1, 2], [2, 3]]}))[0] == "agrees"
-    assert reproduce.verdict(claim, curves(**{"PSRL-0": [[5, 9], [1, 2]], "E2E": [[1, 2], [5, 9]]}))[0] == \
+    claim = paper.Claim("x", [("better", "PSRL-0", "E2E")])
+    assert paper.verdict(claim, curves(**{"PSRL-0": [[5, 9], [6, 10]], "E2E": [[1, 2], [2, 3]]}))[0] == "agrees"
+    assert paper.verdict(claim, curves(**{"PSRL-0": [[5, 9], [1, 2]], "E2E": [[1, 2], [5, 9]]}))[0] == \
         "does not agree"  # within two standard errors
-    assert reproduce.verdict(claim, curves(**{"PSRL-0": [[5, 9]]})) == ("not run", "no run of E2E")
-    either = reproduce.Claim("x", [("better", "E2E", "PSRL-0"), ("comparable", "E2E", "PSRL-0")], any_of=True)
-    assert reproduce.verdict(either, curves(**{"PSRL-0": [[5, 9], [1, 2]], "E2E": [[1, 2], [5, 9]]}))[0] == "agrees"
-    comparable = reproduce.Claim("x", [("comparable", "E2E", "true-state")])
+    assert paper.verdict(claim, curves(**{"PSRL-0": [[5, 9]]})) == ("not run", "no run of E2E")
+    either = paper.Claim("x", [("better", "E2E", "PSRL-0"), ("comparable", "E2E", "PSRL-0")], any_of=True)
+    assert paper.verdict(either, curves(**{"PSRL-0": [[5, 9], [1, 2]], "E2E": [[1, 2], [5, 9]]}))[0] == "agrees"
+    comparable = paper.Claim("x", [("comparable", "E2E", "true-state")])
     flat = curves(**{"E2E": [[-200, -200], [-200, -200]], "true-state": [[-200, -200], [-200, -200]]})
-    assert reproduce.verdict(comparable, flat) == ("no signal", "AUC E2E -200 +- 0 vs true-state -200 +- 0: "
+    assert paper.verdict(comparable, flat) == ("no signal", "AUC E2E -200 +- 0 vs true-state -200 +- 0: "
                                                                 "every evaluation -200")  # neither learned
 
 
@@ -236,13 +236,13 @@ def test_table1_verdicts_follow_the_numbers():
             [{"k": 0, "beta": 0.0, "raw_mse": 1e3, "probe_mse": m} for m in e2e_probe]
         return {"curves": {}, "probe": rows}
 
-    at_most = reproduce.Claim("x", [("at_most", "psrl0", 0.2)])
-    assert reproduce.verdict(at_most, probed([0.1, 0.2], [1, 1]))[0] == "agrees"  # mean 0.15
-    assert reproduce.verdict(at_most, probed([0.2, 0.3], [1, 1]))[0] == "does not agree"
-    tenfold = reproduce.Claim("x", [("tenfold_lower_mse", "psrl0", "e2e_probe")])
-    assert reproduce.verdict(tenfold, probed([0.01, 0.02], [1.0, 1.1]))[0] == "agrees"  # 10 x 0.015 << 1.05
-    assert reproduce.verdict(tenfold, probed([0.2, 0.3], [1.0, 1.1]))[0] == "does not agree"  # 4.2 x only
-    assert reproduce.verdict(tenfold, {"curves": {}, "probe": None}) == ("not run", "no Table 1")
+    at_most = paper.Claim("x", [("at_most", "psrl0", 0.2)])
+    assert paper.verdict(at_most, probed([0.1, 0.2], [1, 1]))[0] == "agrees"  # mean 0.15
+    assert paper.verdict(at_most, probed([0.2, 0.3], [1, 1]))[0] == "does not agree"
+    tenfold = paper.Claim("x", [("tenfold_lower_mse", "psrl0", "e2e_probe")])
+    assert paper.verdict(tenfold, probed([0.01, 0.02], [1.0, 1.1]))[0] == "agrees"  # 10 x 0.015 << 1.05
+    assert paper.verdict(tenfold, probed([0.2, 0.3], [1.0, 1.1]))[0] == "does not agree"  # 4.2 x only
+    assert paper.verdict(tenfold, {"curves": {}, "probe": None}) == ("not run", "no Table 1")
 
 
 def test_a_changed_experiment_is_refused(grid, capsys):
@@ -274,7 +274,7 @@ def test_a_grid_run_in_two_parts_merges_into_the_grid_run_whole(grid, tmp_path, 
         for name in ("metrics.csv", "summary.json", "config.yaml"):
             assert (merged / "cartpole" / cell / name).read_bytes() == (out / "cartpole" / cell / name).read_bytes()
     assert json.loads((merged / "timing.json").read_text()) == json.loads((out / "timing.json").read_text())
-    reproduce.write_results(out)  # the whole grid's, from its files as they are now
+    paper.write_results(out)  # the whole grid's, from its files as they are now
     for name in ("table1.csv", "table1_dims.csv", "report.md"):
         assert (merged / name).read_text() == (out / name).read_text(), name
 

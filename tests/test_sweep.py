@@ -14,7 +14,6 @@ import re
 
 import numpy as np
 import pytest
-import yaml
 
 from psrl_jax import sweep, train
 from psrl_jax.config import ConfigError, HParams, make_config

@@ -345,6 +345,10 @@ def main(argv=None) -> int:
     except runner.Interrupted as e:
         print(f"\n{e}. Rerun the same command to continue.", file=sys.stderr)
         return 130
+    except KeyboardInterrupt:  # a Ctrl-C while compiling, or a second one while training
+        print("\naborted by Ctrl-C; rerun the same command to continue from the cells' last checkpoints",
+              file=sys.stderr)
+        return 130
     if jax.process_index() != 0:  # one process of a multi-host run writes the files
         return 0
     written = write_results(a.out)

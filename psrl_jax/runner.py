@@ -68,7 +68,9 @@ class PlanMismatch(RunFailed):
 
 
 class _StopOnSignal:
-    """While active, the first SIGINT / SIGTERM only sets `requested` (a second SIGINT aborts)."""
+    """While active, the first SIGINT / SIGTERM only sets `requested` and says so on stderr (a second
+    SIGINT aborts, skipping the checkpoint; the segment's computation still runs to its end, since
+    XLA cannot cancel it)."""
 
     def __enter__(self):
         self.requested = None
@@ -79,6 +81,10 @@ class _StopOnSignal:
         if self.requested is not None and signum == signal.SIGINT:
             raise KeyboardInterrupt
         self.requested = signal.Signals(signum).name
+        again = " (Ctrl-C again to skip the checkpoint)" if signum == signal.SIGINT else ""
+        # os.write, not print: the handler may run while the main thread is inside a write to stderr
+        os.write(2, f"\n{self.requested}: stopping after the evaluation segment that is running, with a "
+                    f"checkpoint{again}\n".encode())
 
     def __exit__(self, *exc):
         for s, handler in self._previous.items():

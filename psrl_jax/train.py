@@ -107,12 +107,17 @@ def execute(config: Config, agents: list[dict], out=None, progress: bool = True,
 
 def execute_for_cli(config: Config, agents: list[dict], out: Path, progress: bool, chunk, command: str):
     """`execute` for a command line -> (result, None), or (None, exit code) once the reason the run
-    stopped is printed: 130 on a signal (with the `--resume` line of `command`), 3 on a RunFailed,
-    2 on a checkpoint this version cannot resume."""
+    stopped is printed: 130 on a signal (with the `--resume` line of `command`) or a Ctrl-C that
+    aborts, 3 on a RunFailed, 2 on a checkpoint this version cannot resume."""
     try:
         return execute(config, agents, out, progress, chunk), None
     except runner.Interrupted as e:
         print(f"\n{e}. Resume with: python -m {command} --resume {out}", file=sys.stderr)
+        return None, 130
+    except KeyboardInterrupt:  # a Ctrl-C while compiling, or a second one while training
+        kept = (f"; the last checkpoint is kept: python -m {command} --resume {out} continues from it"
+                if any(out.glob("checkpoint/group-*/progress.json")) else " before the run's first checkpoint")
+        print(f"\naborted by Ctrl-C{kept}", file=sys.stderr)
         return None, 130
     except runner.RunFailed as e:
         print(f"\nerror: {e}", file=sys.stderr)

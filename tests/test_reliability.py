@@ -49,6 +49,7 @@ def test_a_run_killed_half_way_and_resumed_ends_with_the_uninterrupted_metrics(t
     assert child.returncode == 130, err  # stopped by the signal, not finished
     done = json.loads(progress.read_text())["evals_done"]
     assert 1 <= done < 8 and f"--resume {interrupted}" in err
+    assert "SIGTERM: stopping after the evaluation segment that is running, with a checkpoint\n" in err
 
     assert train.main(["--resume", str(interrupted), "--no-progress"]) == 0
     uninterrupted = tmp_path / "uninterrupted"
@@ -65,6 +66,23 @@ def test_a_run_killed_half_way_and_resumed_ends_with_the_uninterrupted_metrics(t
     assert json.loads((interrupted / "summary.json").read_text()) == summary  # the timing of the run is kept
     steps = resumed["env_steps"].astype(np.int64)  # [agents, evals]: the speed counts only what the resume ran
     np.testing.assert_allclose(summary["env_steps_per_s"] * summary["run_s"], (steps[:, -1] - steps[:, done - 1]).sum())
+
+
+def test_a_ctrl_c_that_aborts_ends_in_one_line_that_says_what_is_kept(tmp_path, monkeypatch, capsys):
+    """A KeyboardInterrupt (a Ctrl-C while compiling, or a second while training) out of execute: exit
+    130 and one line, which names --resume where a checkpoint was written, and no traceback."""
+    def aborted(*_, **__):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(train, "execute", aborted)
+    config = make_config("cartpole", overrides=TINY)
+    assert train.execute_for_cli(config, [], tmp_path, False, None, "psrl_jax.train") == (None, 130)
+    assert capsys.readouterr().err == "\naborted by Ctrl-C before the run's first checkpoint\n"
+    (tmp_path / "checkpoint" / "group-000").mkdir(parents=True)
+    (tmp_path / "checkpoint" / "group-000" / "progress.json").write_text("{}")
+    assert train.execute_for_cli(config, [], tmp_path, False, None, "psrl_jax.sweep") == (None, 130)
+    assert capsys.readouterr().err == (f"\naborted by Ctrl-C; the last checkpoint is kept: python -m psrl_jax.sweep "
+                                       f"--resume {tmp_path} continues from it\n")
 
 
 def test_same_config_and_seed_give_bit_identical_metrics():

@@ -295,7 +295,8 @@ def prepare(config: Config, agents: list[dict], out=None, chunk=None) -> Program
 
 
 def execute(config: Config, agents: list[dict], out: str | Path | None = None, progress=None,
-            chunk: int | None = None, checkpoint_every: int | None = None, programs: Programs | None = None) -> dict:
+            chunk: int | None = None, checkpoint_every: int | None = None, programs: Programs | None = None,
+            saved=None) -> dict:
     """Train `agents`; -> dict(agents, metrics name -> np.ndarray [agents, num_evals, ...],
     state (the final TrainState when one group ran), compile_s, run_s (training time, without
     compiling and checkpointing), checkpoint_s, steps_run (env steps this call ran, summed over agents),
@@ -306,7 +307,9 @@ def execute(config: Config, agents: list[dict], out: str | Path | None = None, p
     With `out`, checkpoints go to out/checkpoint/group-NNN/ and a rerun with the same `out`
     resumes from them. progress, if given, is told of the run on the host, between the program's
     calls: progress.start(group, evals_done) before each group and progress.update(metrics)
-    after each of its evaluations (metrics [agents, 1, ...] of the group's agents). The programs
+    after each of its evaluations (metrics [agents, 1, ...] of the group's agents). saved, if
+    given, is called after each checkpoint with the metrics so far, one dict per group begun
+    (name -> [the group's agents, its evaluations so far, ...]). The programs
     hold no host callback, so JAX's persistent cache can keep them (keep_compiled).
     The group size is planned from an estimate; when XLA finds a group too big for the device
     after all (its compiled program holds more than the state), groups of half the size are
@@ -318,7 +321,7 @@ def execute(config: Config, agents: list[dict], out: str | Path | None = None, p
     while True:
         try:
             ahead = programs if programs is not None and programs.size == size else None
-            return _execute_groups(config, trainer, agents, size, out, progress, checkpoint_every, ahead)
+            return _execute_groups(config, trainer, agents, size, out, progress, checkpoint_every, ahead, saved)
         except jax.errors.JaxRuntimeError as e:
             if not _out_of_memory(e):
                 raise
@@ -344,7 +347,7 @@ def _out_of_memory(error) -> bool:
 
 
 def _execute_groups(config: Config, trainer, agents: list[dict], size: int, out, progress, checkpoint_every,
-                    programs: Programs | None = None) -> dict:
+                    programs: Programs | None = None, saved=None) -> dict:
     """`execute` with groups of `size` agents; the programs are compiled when a group first needs
     them (a finished run opened again compiles nothing), unless `programs` holds them."""
     every = checkpoint_every or config.checkpoint_every
@@ -401,6 +404,8 @@ def _execute_groups(config: Config, trainer, agents: list[dict], size: int, out,
                                 if (folder / "progress.json").exists() else "no checkpoint of this group was written")
                         raise CheckpointFailed(f"{e}; {kept}; free up to {_tree_bytes(state) / 2**30:.2f} GiB there "
                                                "(one checkpoint of this group) or write elsewhere with --out") from None
+                    if saved is not None:
+                        saved([*results, {k: v[: len(group)] for k, v in collected[0].items()}])
                     checkpoint_s += time.perf_counter() - t_save
                 if stop.requested:
                     raise Interrupted(folder, done)

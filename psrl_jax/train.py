@@ -4,7 +4,8 @@
     python -m psrl_jax.train --env cartpole --k 0,1,2,4 --beta 0,1 --seeds 4 --out runs/cartpole
     python -m psrl_jax.train --env acrobot --method true-state --set lr=1e-3 --set total_steps=200000
 
-Writes to --out: config.yaml (resolved), metrics.csv (every evaluation of every agent),
+Writes to --out: config.yaml (resolved), metrics.csv (every evaluation of every agent; from the
+first checkpoint on, the evaluations so far),
 summary.json (final return and state MSE per K and beta, mean +- std over seeds),
 curves.png, and checkpoint/ (orbax, the final TrainState of every agent).
 """
@@ -95,9 +96,12 @@ def run(config: Config, grid: dict | None = None, seeds: int = 1, base_seed: int
 
 def execute(config: Config, agents: list[dict], out=None, progress: bool = True, chunk=None,
             programs: runner.Programs | None = None) -> dict:
+    """runner.execute with a progress bar; with `out`, metrics.csv holds every evaluation so far
+    from each checkpoint on, so a long or interrupted run can be looked at before it ends."""
     bar = Progress(config.num_evals, progress)
+    saved = None if out is None else lambda groups: write_metrics(Path(out), config, agents, groups)
     try:
-        result = runner.execute(config, agents, out, bar, chunk, programs=programs)
+        result = runner.execute(config, agents, out, bar, chunk, programs=programs, saved=saved)
     finally:
         bar.close()
     result["env_steps_per_agent"] = int(result["metrics"]["env_steps"][0, -1])
@@ -181,21 +185,37 @@ def write_csv(rows: list[dict], fields: list[str], path: Path) -> None:
         w.writerows(rows)
 
 
+def write_metrics(out: Path, config: Config, agents: list[dict], groups: list[dict]) -> None:
+    """metrics.csv: a row per agent and evaluation. groups: metrics name -> [agents, evaluations, ...]
+    of consecutive groups of `agents` from the first (later ones may have fewer evaluations, or
+    be missing, in a run not yet finished). Written to a temporary file first, then renamed, so
+    a reader never sees half a file."""
+    if jax.process_index() != 0:  # one process of a multi-host run writes the files
+        return
+    scalar = [k for k, v in groups[0].items() if v.ndim == 2 and k != "env_steps"]
+    state_names = config.make_env(pixels=False).state_names
+    dims = [f"state_mse_{re.sub(r'[^0-9A-Za-z]+', '_', d)}" for d in state_names]  # "tip - target x": tip_target_x
+    names = hparam_names(agents)
+    partial = out / "metrics.csv.tmp"
+    with open(partial, "w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(["agent", "seed", *names, "eval", "env_steps", *scalar, *dims])
+        rows = ((m, j) for m in groups for j in range(len(m["env_steps"])))  # agent i is row j of its group
+        for i, (m, j) in enumerate(rows):
+            a = agents[i]
+            for e in range(m["env_steps"].shape[1]):
+                w.writerow([i, a["seed"], *[a[n] for n in names], e, int(m["env_steps"][j, e]),
+                            *[f"{m[k][j, e]:.6g}" for k in scalar], *[f"{v:.6g}" for v in m["state_mse_dims"][j, e]]])
+    partial.replace(out / "metrics.csv")
+
+
 def write_outputs(out: Path, config: Config, result, summary) -> None:
     if jax.process_index() != 0:  # one process of a multi-host run writes the files
         return
     m = result["metrics"]
-    scalar = [k for k, v in m.items() if v.ndim == 2 and k != "env_steps"]
+    write_metrics(out, config, result["agents"], [m])
     state_names = config.make_env(pixels=False).state_names
-    dims = [f"state_mse_{re.sub(r'[^0-9A-Za-z]+', '_', d)}" for d in state_names]  # "tip - target x": tip_target_x
     names = hparam_names(result["agents"])
-    with open(out / "metrics.csv", "w", newline="") as f:
-        w = csv.writer(f)
-        w.writerow(["agent", "seed", *names, "eval", "env_steps", *scalar, *dims])
-        for i, a in enumerate(result["agents"]):
-            for e in range(m["env_steps"].shape[1]):
-                w.writerow([i, a["seed"], *[a[n] for n in names], e, int(m["env_steps"][i, e]),
-                            *[f"{m[k][i, e]:.6g}" for k in scalar], *[f"{v:.6g}" for v in m["state_mse_dims"][i, e]]])
     timing = ("compile_s", "run_s", "env_steps_per_s", "checkpoint_s", "device")
     info = {key: result[key] for key in ("compile_s", "run_s", "env_steps_per_agent", "env_steps_per_s", "checkpoint_s", "groups", "chunk")}
     info.update(device=jax.devices()[0].device_kind, agents=len(result["agents"]), state_names=list(state_names),

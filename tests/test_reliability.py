@@ -50,6 +50,7 @@ def test_a_run_killed_half_way_and_resumed_ends_with_the_uninterrupted_metrics(t
     done = json.loads(progress.read_text())["evals_done"]
     assert 1 <= done < 8 and f"--resume {interrupted}" in err
     assert "SIGTERM: stopping after the evaluation segment that is running, with a checkpoint\n" in err
+    so_far = (interrupted / "metrics.csv").read_text().splitlines()  # as the last checkpoint left it
 
     assert train.main(["--resume", str(interrupted), "--no-progress"]) == 0
     uninterrupted = tmp_path / "uninterrupted"
@@ -59,6 +60,8 @@ def test_a_run_killed_half_way_and_resumed_ends_with_the_uninterrupted_metrics(t
     for name in reference:  # bit for bit
         np.testing.assert_array_equal(resumed[name], reference[name], err_msg=name)
     assert (interrupted / "metrics.csv").read_text() == (uninterrupted / "metrics.csv").read_text()
+    header, *rows = (uninterrupted / "metrics.csv").read_text().splitlines()  # agent, seed, k, beta, eval, ...
+    assert so_far == [header, *(r for r in rows if int(r.split(",")[4]) < done)]  # each agent's first evaluations
     config, agents, chunk = train.load_run(interrupted)
     assert runner.execute(config, agents, interrupted, None, chunk)["compile_s"] == 0  # finished: nothing compiled
     summary = json.loads((interrupted / "summary.json").read_text())
@@ -120,7 +123,7 @@ def test_a_failed_checkpoint_stops_the_run_with_one_line(tmp_path, capsys, monke
     assert "no checkpoint of this group was written; free up to" in err and "or write elsewhere with --out" in err
 
 
-def test_chunks_equal_the_chunks_run_by_hand(monkeypatch):
+def test_chunks_equal_the_chunks_run_by_hand(monkeypatch, tmp_path):
     config = make_config("cartpole", overrides={**TINY, "total_steps": 96, "num_evals": 2})
     agents = train.agent_grid(config, {"k": [0, 1], "beta": [1.0]}, seeds=1)
     buffers_alive = []  # replay frame buffers alive as each group is about to be made
@@ -140,11 +143,14 @@ def test_chunks_equal_the_chunks_run_by_hand(monkeypatch):
         def update(self, metrics):
             self.calls.append(("update", metrics["return"].shape, *metrics["return"][:, -1].tolist()))
 
+    saved = []  # at each checkpoint (one per group here, at its end): the returns so far of each group begun
     monkeypatch.setattr(runner, "_like", counting_like)
-    chunked = runner.execute(config, agents, progress=Recorder(), chunk=1)
+    chunked = runner.execute(config, agents, tmp_path, progress=Recorder(), chunk=1,
+                             saved=lambda groups: saved.append([g["return"].tolist() for g in groups]))
     monkeypatch.undo()
     assert chunked["groups"] == 2
     returns = chunked["metrics"]["return"]  # [agents, evals]
+    assert saved == [[returns[:1].tolist()], [returns[:1].tolist(), returns[1:].tolist()]]
     assert Recorder.calls == [("start", 0, 0), ("update", (1, 1), returns[0, 0]), ("update", (1, 1), returns[0, 1]),
                               ("start", 1, 0), ("update", (1, 1), returns[1, 0]), ("update", (1, 1), returns[1, 1])]
     assert buffers_alive == [0, 0]  # the first group's buffers are freed before the second's exist

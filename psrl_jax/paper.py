@@ -45,6 +45,7 @@ SOLVED = {"acrobot": -100.0, "cartpole": 475.0}  # Gym's reward thresholds of Ac
 
 
 def load_timing(out: Path) -> dict:
+    """A results folder's timing.json ({"envs": {}} where there is none yet)."""
     path = out / "timing.json"
     return json.loads(path.read_text()) if path.is_file() else {"envs": {}}
 

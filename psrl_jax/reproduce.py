@@ -4,6 +4,7 @@
     python -m psrl_jax.reproduce --envs cartpole,pendulum --seeds 4 --out results/
     python -m psrl_jax.reproduce --envs cartpole --seeds 2 --total-steps 20000 --set image_size=32
     python -m psrl_jax.reproduce --envs reacher --cells psrl     # one cell first: Table 1's, probed
+    python -m psrl_jax.reproduce --dry-run --out results/       # what a run would skip, resume and train
     python -m psrl_jax.reproduce --merge machine-a/results machine-b/results --out results/   # parts made one
 
 Per env, six cells (`--cells` picks some), each one compiled program vmapped over seeds (and
@@ -179,6 +180,35 @@ def select(env: str, cells: list[Cell], names: list[str] | None) -> list[Cell]:
     return chosen
 
 
+def plan_grid(env_names: list[str], seeds: int, out: Path, overrides: dict | None = None,
+              cell_names: list[str] | None = None) -> dict[str, list[tuple[Cell, list[dict]]]]:
+    """env -> its cells (those of `cell_names`, None: all) with their agents, every cell's folder
+    under `out` checked against them (ConfigError)."""
+    if seeds < 1:
+        raise ConfigError(f"--seeds must be >= 1; got {seeds}")
+    plans = {env: [(cell, train.agent_grid(cell.config, cell.grid, seeds))
+                   for cell in select(env, plan(env, dict(overrides or {})), cell_names)] for env in env_names}
+    for env, cells in plans.items():
+        for cell, agents in cells:
+            check_folder(out / env / cell.name, cell.config, agents)
+    return plans
+
+
+def print_plan(plans: dict, out: Path) -> None:
+    """One line per cell: what a run would do with it (skip, resume or train), its agents and
+    their memory plan (train.plan_line); then the agents and env steps to train in all."""
+    todo_agents, todo_steps = 0, 0
+    total = sum(map(len, plans.values()))
+    for n, (env, cell, agents) in enumerate(((e, c, a) for e, cells in plans.items() for c, a in cells), 1):
+        folder = out / env / cell.name
+        status = ("finished, skipped" if (folder / "summary.json").is_file()
+                  else "resumed from its checkpoints" if (folder / "run.json").is_file() else "to train")
+        if status != "finished, skipped":
+            todo_agents, todo_steps = todo_agents + len(agents), todo_steps + len(agents) * cell.config.total_steps
+        print(f"[{n}/{total}] {status}: {train.plan_line(cell.config, agents, None)}")
+    print(f"to train: {todo_agents} agent(s), {todo_steps:,} env steps in all")
+
+
 def run(env_names: list[str], seeds: int, out: str | Path, overrides: dict | None = None,
         progress: bool = True, cell_names: list[str] | None = None) -> dict:
     """Train every cell of every env (skipping finished ones), or those named in `cell_names`, then
@@ -189,13 +219,7 @@ def run(env_names: list[str], seeds: int, out: str | Path, overrides: dict | Non
     little memory) is recorded as failed and the others go on; runner.Interrupted stops the
     run, and a rerun continues it."""
     out = Path(out)
-    if seeds < 1:
-        raise ConfigError(f"--seeds must be >= 1; got {seeds}")
-    plans = {env: [(cell, train.agent_grid(cell.config, cell.grid, seeds))
-                   for cell in select(env, plan(env, dict(overrides or {})), cell_names)] for env in env_names}
-    for env, cells in plans.items():
-        for cell, agents in cells:
-            check_folder(out / env / cell.name, cell.config, agents)
+    plans = plan_grid(env_names, seeds, out, overrides, cell_names)
     timing = load_timing(out)
     total, n = sum(map(len, plans.values())), 0
     todo = [(out / env / cell.name, cell, agents) for env, cells in plans.items() for cell, agents in cells
@@ -311,6 +335,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="override a config key for every env and method (repeatable)")
     p.add_argument("--total-steps", type=int, default=None, help="env steps per agent (default: each env's config)")
     p.add_argument("--no-progress", action="store_true", help="no progress bars")
+    p.add_argument("--dry-run", action="store_true",
+                   help="print what a run would do with each cell (skip, resume, train; agents, memory) and exit")
     p.add_argument("--merge", nargs="+", default=None, metavar="DIR",
                    help="train nothing: copy the finished cells of these results folders (of --envs and --cells) "
                         "into --out, then write the results of everything there")
@@ -335,6 +361,9 @@ def main(argv=None) -> int:
             check_cells(cells or [])
             merged = merge(a.merge, a.out, names, cells)
             done = f"merged {len(merged)} cell(s) ({', '.join(merged)})"
+        elif a.dry_run:
+            print_plan(plan_grid(names, 8 if a.seeds is None else a.seeds, Path(a.out), overrides, cells), Path(a.out))
+            return 0
         else:
             with runner.keep_compiled(Path(a.out) / "xla-cache"):
                 run(names, 8 if a.seeds is None else a.seeds, a.out, overrides, not a.no_progress, cells)

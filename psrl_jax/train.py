@@ -324,6 +324,13 @@ def config_from_args(a) -> tuple[Config, dict]:
 
 
 def print_plan(config: Config, agents: list[dict], chunk) -> int:
+    print(plan_line(config, agents, chunk))
+    return 0
+
+
+def plan_line(config: Config, agents: list[dict], chunk) -> str:
+    """The run's agents, the device memory each needs (an estimate from its shapes) and the groups
+    they would run in on this device."""
     trainer = runner.TRAINERS[config.algo].make_train(config)
     per_agent = runner.agent_bytes(config, trainer)
     device = jax.devices()[0]
@@ -332,10 +339,9 @@ def print_plan(config: Config, agents: list[dict], chunk) -> int:
         groups = f"{-(-len(agents) // size)} group(s) of up to {size} agents"
     except runner.MemoryTooSmall as e:
         groups = f"does not fit: {e}"
-    print(f"{config.env} / {config.method} / {config.algo}: {len(agents)} agent(s); about "
-          f"{per_agent / 2**20:,.1f} MiB of device memory per agent; {device.device_kind} with "
-          f"{runner.device_memory_bytes() / 2**30:,.1f} GiB: {groups}")
-    return 0
+    return (f"{config.env} / {config.method} / {config.algo}: {len(agents)} agent(s), {config.total_steps:,} env "
+            f"steps each; about {per_agent / 2**20:,.1f} MiB of device memory per agent; {device.device_kind} with "
+            f"{runner.device_memory_bytes() / 2**30:,.1f} GiB: {groups}")
 
 
 def main(argv=None) -> int:

@@ -119,6 +119,21 @@ def test_a_rerun_skips_finished_cells(grid, monkeypatch):
     assert (out / "report.md").is_file()  # the outputs are written again from the cells' files
 
 
+def test_a_dry_run_says_what_a_run_would_do_and_writes_nothing(grid, tmp_path):
+    out, args = grid
+    before = _mtimes(out)
+    code, printed = _main([*args, "--dry-run"])
+    assert code == 0 and _mtimes(out) == before
+    lines = printed.splitlines()
+    assert [re.match(r"\[\d/6\] ([^:]+): cartpole / (\S+) / ddqn: (\d+) agent", line).groups() for line in lines[:6]] \
+        == [("finished, skipped", cell, n) for cell, n in zip(CELLS, ("2", "2", "16", "2", "6", "6"))]
+    assert lines[6:] == ["to train: 0 agent(s), 0 env steps in all"]
+    fresh = tmp_path / "fresh"
+    code, printed = _main([*(a if a != str(out) else str(fresh) for a in args), "--dry-run"])
+    assert code == 0 and not fresh.exists()
+    assert printed.count("] to train: cartpole / ") == 6 and printed.endswith("to train: 34 agent(s), 5,440 env steps in all\n")
+
+
 def test_cells_picks_the_cells_to_run(grid, monkeypatch):
     out, args = grid
     summary = out / "cartpole" / "true-state" / "summary.json"

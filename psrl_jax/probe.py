@@ -105,41 +105,65 @@ def linear_probe(g_fit, s_fit, g_test, s_test) -> float:
     return raw_mse(affine(fit_affine(g_fit, s_fit), g_test), s_test)
 
 
+def _group_size(run_dir: Path) -> int | None:
+    """Agents per group, as the runner split them (None before it has planned them)."""
+    plan, summary = run_dir / "checkpoint" / "plan.json", run_dir / "summary.json"
+    if plan.is_file():
+        return json.loads(plan.read_text())["agents_per_group"]
+    return json.loads(summary.read_text())["chunk"] if summary.is_file() else None
+
+
+def checkpointed(run_dir: Path, agents) -> list[int]:
+    """The evaluations that each of `agents` (indices into run.json) had run at its group's last
+    checkpoint (a finished run's: all of them); 0 for an agent whose group has none yet."""
+    size = _group_size(run_dir)
+    progress = [run_dir / "checkpoint" / f"group-{i // size:03d}" / "progress.json" if size else None for i in agents]
+    return [json.loads(p.read_text())["evals_done"] if p is not None and p.is_file() else 0 for p in progress]
+
+
 def restore_params(run_dir: str | Path, agents: list[int], part: str = "params"):
-    """The final parameters (or another TrainState entry, `part`) of `agents` (indices into the
-    run's run.json) from the run's checkpoints, with a leading axis [len(agents)]. Only that
+    """The parameters (or another TrainState entry, `part`) of `agents` (indices into the run's
+    run.json) from their groups' last checkpoints, with a leading axis [len(agents)]. Only that
     entry is read: the rest of a TrainState (DDQN's replay buffer) can be gigabytes per agent."""
     run_dir = Path(run_dir)
-    size = json.loads((run_dir / "summary.json").read_text())["chunk"]  # agents per group, as the runner split them
+    size = _group_size(run_dir)
     groups = {}
     for g in sorted({i // size for i in agents}):
         folder = run_dir / "checkpoint" / f"group-{g:03d}"
-        done = json.loads((folder / "progress.json").read_text())["evals_done"]
-        groups[g] = checkpoint.restore_part(folder / f"evals-{done:04d}", part)
+        for attempt in range(3):
+            path = folder / f"evals-{json.loads((folder / 'progress.json').read_text())['evals_done']:04d}"
+            try:
+                groups[g] = checkpoint.restore_part(path, part)
+                break
+            except Exception:  # noqa: BLE001 - a run still training replaced it meanwhile: read the new one
+                if path.exists() or attempt == 2:
+                    raise
     chosen = [jax.tree.map(lambda p: p[i % size], groups[i // size]) for i in agents]
     return jax.tree.map(lambda *x: jnp.stack(x), *chosen)
 
 
 def check_run(run_dir: Path, agents: list[int]) -> tuple[Config, list[dict]]:
-    """-> (config, run.json's agents) of a finished run with checkpoints; ConfigError naming
-    what is missing or which agents exist otherwise."""
+    """-> (config, run.json's agents) of a run whose checkpoints hold `agents`; ConfigError naming
+    what is missing or which agents exist otherwise. The run need not have finished: its agents
+    are then read from their last checkpoints."""
     if not (run_dir / "run.json").is_file():
         raise ConfigError(f"{run_dir} holds no run (no run.json): give the --out folder of a train or sweep run")
-    if not (run_dir / "summary.json").is_file():
-        raise ConfigError(f"{run_dir} has not finished (no summary.json): finish it with "
-                          f"python -m psrl_jax.train --resume {run_dir}")
-    if not list((run_dir / "checkpoint").glob("group-*/progress.json")):
-        raise ConfigError(f"{run_dir} has no checkpoint to read the agents' parameters from")
     config, spec, _ = train.load_run(run_dir)
     bad = [i for i in agents if not 0 <= i < len(spec)]
     if bad:
         raise ConfigError(f"no agent {', '.join(map(str, bad))} in {run_dir}: it has agents 0 to {len(spec) - 1}")
+    missing = [i for i, done in zip(agents, checkpointed(run_dir, agents)) if done == 0]
+    if missing or not any(checkpointed(run_dir, range(len(spec)))):
+        which = f"of agent {', '.join(map(str, missing))} " if missing else ""
+        raise ConfigError(f"{run_dir} has no checkpoint {which}yet to read the parameters from: training has not "
+                          "reached it")
     return config, spec
 
 
 def probe_run(run_dir: str | Path, agents: list[int], episodes: int, seed: int = 0,
               actors: list[int] | None = None) -> list[dict]:
-    """Probe `agents` (indices into run.json) of the finished run in run_dir. Each agent rolls
+    """Probe `agents` (indices into run.json) of the run in run_dir, from their last checkpoints
+    (the final ones in a finished run). Each agent rolls
     out `episodes` episodes to fit the probe on and `episodes` held-out ones, from keys of
     `seed` and the agent's own seed; with `actors` (indices, one per agent), the actor's
     policy and seed make the episodes instead (the actor's own probe episodes) and the agent's
@@ -177,10 +201,11 @@ def probe_run(run_dir: str | Path, agents: list[int], episodes: int, seed: int =
 
 def report(run_dir: str | Path, agents: list[int] | None = None, episodes: int = 32, seed: int = 0,
            out: str | Path | None = None) -> dict:
-    """probe_run on `agents` (default: all) of a finished run, written as JSON to `out` (default
-    RUN/probe-report.json) -> {"run", "env", "method", "state_names", "episodes", "seed",
-    "agents": probe_run's rows, each with "agent" (its index) and "label" (its seed and
-    hyperparameters)}. ConfigError for a run that is not finished, an agent it lacks, or a
+    """probe_run on `agents` (default: every agent with a checkpoint) of a run, finished or not,
+    written as JSON to `out` (default RUN/probe-report.json) -> {"run", "env", "method",
+    "state_names", "episodes", "seed", "num_evals", "agents": probe_run's rows, each with "agent"
+    (its index), "label" (its seed and hyperparameters) and "evals_done" (the evaluations its
+    checkpoint had run)}. ConfigError for a run without checkpoints, an agent it lacks, or a
     method without g."""
     run_dir = Path(run_dir)
     if episodes < 1:
@@ -190,12 +215,16 @@ def report(run_dir: str | Path, agents: list[int] | None = None, episodes: int =
         readable = ", ".join(name for name, m in METHODS.items() if m.bottleneck)
         raise ConfigError(f"{run_dir} trained {config.method} agents, which have no state predictor g to probe; "
                           f"methods with g: {readable}")
-    agents = list(range(len(spec))) if agents is None else agents
+    if agents is None:  # every agent that has a checkpoint (all, once the run has finished)
+        agents = [i for i, done in enumerate(checkpointed(run_dir, range(len(spec)))) if done]
     rows = probe_run(run_dir, agents, episodes, seed)
     labels = [train.point_label(spec[i]) for i in agents]
+    evals = checkpointed(run_dir, agents)
     result = {"run": str(run_dir), "env": config.env, "method": config.method,
               "state_names": list(config.make_env(pixels=False).state_names), "episodes": episodes,
-              "seed": seed, "agents": [{"agent": i, "label": label, **row} for i, label, row in zip(agents, labels, rows)]}
+              "seed": seed, "num_evals": config.num_evals,
+              "agents": [{"agent": i, "label": label, "evals_done": e, **row}
+                         for i, label, e, row in zip(agents, labels, evals, rows)]}
     out = Path(out) if out is not None else run_dir / "probe-report.json"
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(json.dumps(result, indent=1))
@@ -208,7 +237,9 @@ def format_report(result: dict) -> str:
              f"per agent (seed {result['seed']}), raw units"]
     width = max(9, *map(len, result["state_names"]))
     for row in result["agents"]:
-        lines += [f"\nagent {row['agent']} ({row['label']}): MSE {row['raw_mse']:.4g} over {row['test_steps']:,} steps, "
+        when = "" if row["evals_done"] == result["num_evals"] else \
+            f", after {row['evals_done']} of {result['num_evals']} evaluations (the run has not finished)"
+        lines += [f"\nagent {row['agent']} ({row['label']}{when}): MSE {row['raw_mse']:.4g} over {row['test_steps']:,} steps, "
                   f"variance of s {row['state_var']:.4g}, linear probe of g {row['probe_mse']:.4g}",
                   f"  {'dimension':<{width}} {'MSE':>10} {'var(s)':>10} {'explained':>10} {'corr':>7}"]
         for j, name in enumerate(result["state_names"]):
@@ -222,7 +253,7 @@ def format_report(result: dict) -> str:
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="python -m psrl_jax.probe",
                                 description="How well each agent's g(o) reads each dimension of the true state.")
-    p.add_argument("run", help="a finished run's folder (train's or sweep's --out, a reproduce cell)")
+    p.add_argument("run", help="a run's folder (train's or sweep's --out, a reproduce cell), finished or not")
     p.add_argument("--agent", type=int, nargs="+", default=None, help="agents to probe (metrics.csv's agent; default all)")
     p.add_argument("--episodes", type=int, default=32, help="held-out episodes per agent (as many again fit the probe)")
     p.add_argument("--seed", type=int, default=0, help="picks the episodes")

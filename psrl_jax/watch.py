@@ -6,10 +6,10 @@ them, and its state predictor g(o) is plotted against the true state s along the
     python -m psrl_jax.watch runs/make-train                      # agent 0 of the run
     python -m psrl_jax.watch runs/cartpole --agent 0 3 --seed 1 --out runs/cartpole/watch
 
-RUN is a finished run's folder (train's or sweep's --out, or a cell of reproduce's grid) with
-its checkpoint. The agents (indices into RUN/run.json, as metrics.csv's `agent`) act as the
-evaluation acts, greedy (DDQN) or with the mean action (PPO), from the parameters of their last
-checkpoint. For each, writes to OUT (default RUN/watch):
+RUN is a run's folder (train's or sweep's --out, or a cell of reproduce's grid) with its
+checkpoints, finished or not. The agents (indices into RUN/run.json, as metrics.csv's `agent`)
+act as the evaluation acts, greedy (DDQN) or with the mean action (PPO), from the parameters of
+their last checkpoint. For each, writes to OUT (default RUN/watch):
 - agent-NNN.gif: the newest frame of every observation of the episode, enlarged, with the step
   and the return so far below it;
 - agent-NNN.png: every dimension of s against the step, with g(o) in raw units over it;
@@ -67,6 +67,7 @@ def watch(run_dir: str | Path, agents: list[int], seed: int = 0, out: str | Path
     out.mkdir(parents=True, exist_ok=True)
     params = probe.restore_params(run_dir, agents)
     env_steps = probe.restore_params(run_dir, agents, "env_steps")
+    evals = probe.checkpointed(run_dir, agents)
     episode = jax.jit(make_episode(config))
     names = config.make_env(pixels=False).state_names
     has_g = METHODS[config.method].bottleneck
@@ -82,21 +83,23 @@ def watch(run_dir: str | Path, agents: list[int], seed: int = 0, out: str | Path
             ep["g"] = np.full_like(ep["s"], np.nan)
         ret, mse = float(ep["reward"].sum()), float(np.mean(np.square(ep["g"] - ep["s"])))
         label = ", ".join(f"{k} {v}" for k, v in agent.items())
-        title = f"{config.env} / {config.method}, agent {i} ({label}): return {ret:g} in {steps} steps" + (
+        when = "" if evals[j] == config.num_evals else f", after {evals[j]} of {config.num_evals} evaluations"
+        title = f"{config.env} / {config.method}, agent {i} ({label}{when}): return {ret:g} in {steps} steps" + (
             f", MSE of g {mse:.3g}" if has_g else "")
         stem = out / f"agent-{i:03d}"
         labels = [f"t={t} return {r:g}" for t, r in enumerate(np.cumsum(ep["reward"]))]
         write_gif(ep["frames"], labels, stem.with_suffix(".gif"), scale, ms=40)
         plots.state_trace(ep["s"], ep["g"] if has_g else None, names, stem.with_suffix(".png"), title)
         np.savez_compressed(stem.with_suffix(".npz"), **ep)
-        rows.append({"agent": i, **agent, "return": ret, "steps": steps, "state_mse": mse,
+        rows.append({"agent": i, **agent, "evals_done": evals[j], "num_evals": config.num_evals,
+                     "return": ret, "steps": steps, "state_mse": mse,
                      "files": [str(stem.with_suffix(x)) for x in (".gif", ".png", ".npz")]})
     return rows
 
 
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="python -m psrl_jax.watch", description=__doc__.split("\n")[0])
-    p.add_argument("run", help="a finished run's folder (train's or sweep's --out, a reproduce cell)")
+    p.add_argument("run", help="a run's folder (train's or sweep's --out, a reproduce cell), finished or not")
     p.add_argument("--agent", type=int, nargs="+", default=[0], help="agents to watch (metrics.csv's agent)")
     p.add_argument("--seed", type=int, default=0, help="picks the episode")
     p.add_argument("--out", default=None, help="folder to write to (default: RUN/watch)")
@@ -115,7 +118,9 @@ def main(argv=None) -> int:
         return 2
     for row in rows:
         mse = "" if np.isnan(row["state_mse"]) else f", MSE of g {row['state_mse']:.4g}"
-        print(f"agent {row['agent']}: return {row['return']:g} in {row['steps']} steps{mse}; "
+        when = "" if row["evals_done"] == row["num_evals"] else \
+            f" (after {row['evals_done']} of {row['num_evals']} evaluations: the run has not finished)"
+        print(f"agent {row['agent']}{when}: return {row['return']:g} in {row['steps']} steps{mse}; "
               f"wrote {', '.join(row['files'])}")
     return 0
 

@@ -8,14 +8,16 @@ from the session's compilation cache; the true-state run is a small MLP.
 from __future__ import annotations
 
 import json
+import shutil
 
 import gymnasium
+import jax
 import numpy as np
 import pytest
 from PIL import Image
 
 from envs import show
-from psrl_jax import probe, train, watch
+from psrl_jax import checkpoint, probe, train, watch
 
 TINY = {"image_size": 16, "frame_stack": 2, "conv": [[8, 4, 2]], "hidden": 16, "num_envs": 2, "eval_envs": 2,
         "buffer_size": 64, "batch_size": 8, "learning_starts": 16, "target_every": 8, "eps_decay_steps": 64,
@@ -88,6 +90,53 @@ def test_the_watched_episode_is_a_cartpole_episode_and_every_file_is_written(run
         assert Image.open(stem.with_suffix(".png")).size[0] > 0
         assert np.isfinite(ep["g"]).all() == (method == "psrl")  # only PSRL has a state predictor
     assert ("MSE of g" in printed) == (method == "psrl")
+
+
+def test_an_unfinished_run_is_watched_and_probed_from_its_last_checkpoint(runs, tmp_path, capsys):
+    """The finished run's folder as a run stopped after 5 of its 8 evaluations would leave it (no
+    summary.json; the last checkpoint's files named for evaluation 5, holding the final state)."""
+    finished, unfinished = runs["psrl"], tmp_path / "unfinished"
+    shutil.copytree(finished, unfinished, ignore=shutil.ignore_patterns("summary.json", "seen", "watch*"))
+    group = unfinished / "checkpoint" / "group-000"
+    (group / "evals-0008").rename(group / "evals-0005")
+    (group / "evals-0008.npz").rename(group / "evals-0005.npz")
+    (group / "progress.json").write_text(json.dumps({"evals_done": 5}))
+    for run in (finished, unfinished):
+        assert watch.main([str(run), "--agent", "1", "--out", str(run / "watch-1")]) == 0
+    printed = capsys.readouterr().out
+    assert printed.count("agent 1 (after 5 of 8 evaluations: the run has not finished): return ") == 1
+    for name in ("frames", "s", "g", "action", "reward"):  # the same agent, so the same episode
+        np.testing.assert_array_equal(*(np.load(run / "watch-1" / "agent-001.npz")[name] for run in (finished, unfinished)))
+    assert probe.main([str(unfinished), "--episodes", "1", "--out", str(tmp_path / "p.json")]) == 0
+    assert "agent 0 (seed=0, K=0, beta=1, after 5 of 8 evaluations (the run has not finished)): MSE" in \
+        capsys.readouterr().out
+    assert [a["evals_done"] for a in json.loads((tmp_path / "p.json").read_text())["agents"]] == [5, 5]
+    shutil.rmtree(group)  # no checkpoint yet
+    assert watch.main([str(unfinished)]) == 2
+    assert capsys.readouterr().err == (f"error: {unfinished} has no checkpoint of agent 0 yet to read the parameters "
+                                       "from: training has not reached it\n")
+
+
+def test_a_checkpoint_replaced_while_it_is_read_is_read_again(runs, tmp_path, monkeypatch):
+    """A run still training may write its next checkpoint and delete the one being read: the
+    parameters then come from the new one."""
+    run = tmp_path / "training"
+    shutil.copytree(runs["psrl"], run, ignore=shutil.ignore_patterns("seen", "watch*"))
+    group = run / "checkpoint" / "group-000"
+    expected = probe.restore_params(run, [0, 1])
+    restore = checkpoint.restore_part
+
+    def replaced_meanwhile(path, part):
+        if path.name == "evals-0008":  # the run saves evaluation 9's checkpoint, then deletes 8's
+            (group / "evals-0008").rename(group / "evals-0009")
+            (group / "progress.json").write_text(json.dumps({"evals_done": 9}))
+            raise FileNotFoundError(path)
+        return restore(path, part)
+
+    monkeypatch.setattr(checkpoint, "restore_part", replaced_meanwhile)
+    got = probe.restore_params(run, [0, 1])
+    for a, b in zip(jax.tree.leaves(expected), jax.tree.leaves(got)):
+        np.testing.assert_array_equal(a, b)
 
 
 def test_bad_input_gets_one_line_that_names_the_problem(runs, tmp_path, capsys):

@@ -404,8 +404,12 @@ def _execute_groups(config: Config, trainer, agents: list[dict], size: int, out,
                                 if (folder / "progress.json").exists() else "no checkpoint of this group was written")
                         raise CheckpointFailed(f"{e}; {kept}; free up to {_tree_bytes(state) / 2**30:.2f} GiB there "
                                                "(one checkpoint of this group) or write elsewhere with --out") from None
-                    if saved is not None:
-                        saved([*results, {k: v[: len(group)] for k, v in collected[0].items()}])
+                    try:
+                        if saved is not None:
+                            saved([*results, {k: v[: len(group)] for k, v in collected[0].items()}])
+                    except OSError as e:  # the checkpoint is written: only the readable copy failed
+                        raise CheckpointFailed(f"could not write the metrics so far ({e}); the checkpoint is in "
+                                               f"{folder}, and --resume {out} continues from it") from None
                     checkpoint_s += time.perf_counter() - t_save
                 if stop.requested:
                     raise Interrupted(folder, done)

@@ -123,6 +123,21 @@ def test_a_failed_checkpoint_stops_the_run_with_one_line(tmp_path, capsys, monke
     assert "no checkpoint of this group was written; free up to" in err and "or write elsewhere with --out" in err
 
 
+def test_metrics_that_cannot_be_written_stop_the_run_keeping_the_checkpoint(tmp_path, capsys, monkeypatch):
+    def full_disk(*_):
+        raise OSError(28, "No space left on device")
+
+    monkeypatch.setattr(train, "write_metrics", full_disk)
+    values = {**TINY, "total_steps": 96, "num_evals": 2}
+    out = tmp_path / "r"
+    code = train.main(["--env", "cartpole", "--no-progress", "--out", str(out), *_sets(values)])
+    err = capsys.readouterr().err
+    assert code == 3 and err == (f"\nerror: could not write the metrics so far ([Errno 28] No space left on device); "
+                                 f"the checkpoint is in {out / 'checkpoint' / 'group-000'}, and --resume {out} "
+                                 "continues from it\n")
+    assert (out / "checkpoint" / "group-000" / "progress.json").is_file()
+
+
 def test_chunks_equal_the_chunks_run_by_hand(monkeypatch, tmp_path):
     config = make_config("cartpole", overrides={**TINY, "total_steps": 96, "num_evals": 2})
     agents = train.agent_grid(config, {"k": [0, 1], "beta": [1.0]}, seeds=1)

@@ -272,13 +272,14 @@ def _experiment(folder: Path) -> tuple[dict, list[int]]:
     return {k: v for k, v in config.items() if k not in ("method", "checkpoint_every")}, seeds
 
 
-def merge(sources: list[str | Path], out: str | Path, env_names=ENVS, cell_names=None) -> list[str]:
+def merge(sources: list[str | Path], out: str | Path, env_names=ENVS, cell_names=None, copy: bool = True) -> list[str]:
     """Copy the finished cells of other results folders into `out`, for a grid run in parts on
     several machines: each cell folder whole, with its entry in timing.json (and the probe's, with
     a psrl cell). Unfinished cells (no summary.json) are left where they are. Everything is checked
     before anything is copied (ConfigError): a cell that `out` or an earlier source holds already is
     refused, and so is one whose config or seeds differ from those of the env's other cells, which
-    the report sets side by side. -> the cells copied, as "env/cell"."""
+    the report sets side by side. copy=False checks and copies nothing. -> the cells copied (or
+    that would be), as "env/cell"."""
     out = Path(out)
     incoming = {}  # (env, cell) -> its folder
     for source in map(Path, sources):
@@ -311,6 +312,8 @@ def merge(sources: list[str | Path], out: str | Path, env_names=ENVS, cell_names
             if changed:
                 raise ConfigError(f"--merge: {env}'s cells ran other experiments ({'; '.join(changed)}): "
                                   f"{reference} and {folder}")
+    if not copy:
+        return [f"{env}/{cell}" for env, cell in incoming]
     timing = load_timing(out)
     for (env, cell), folder in incoming.items():
         shutil.copytree(folder, out / env / cell)
@@ -336,7 +339,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--total-steps", type=int, default=None, help="env steps per agent (default: each env's config)")
     p.add_argument("--no-progress", action="store_true", help="no progress bars")
     p.add_argument("--dry-run", action="store_true",
-                   help="print what a run would do with each cell (skip, resume, train; agents, memory) and exit")
+                   help="print what a run would do with each cell (skip, resume, train; agents, memory), or which "
+                        "cells --merge would copy, and exit")
     p.add_argument("--merge", nargs="+", default=None, metavar="DIR",
                    help="train nothing: copy the finished cells of these results folders (of --envs and --cells) "
                         "into --out, then write the results of everything there")
@@ -359,7 +363,10 @@ def main(argv=None) -> int:
                 raise ConfigError("--merge trains nothing: it takes --envs, --cells and --out, "
                                   "not --seeds, --set or --total-steps")
             check_cells(cells or [])
-            merged = merge(a.merge, a.out, names, cells)
+            merged = merge(a.merge, a.out, names, cells, copy=not a.dry_run)
+            if a.dry_run:
+                print(f"would merge {len(merged)} cell(s) into {a.out}/: {', '.join(merged)}")
+                return 0
             done = f"merged {len(merged)} cell(s) ({', '.join(merged)})"
         elif a.dry_run:
             print_plan(plan_grid(names, 8 if a.seeds is None else a.seeds, Path(a.out), overrides, cells), Path(a.out))

@@ -282,6 +282,10 @@ def test_a_grid_run_in_two_parts_merges_into_the_grid_run_whole(grid, tmp_path, 
             shutil.copytree(out / "cartpole" / cell, tmp_path / part / "cartpole" / cell)
     (tmp_path / "b" / "cartpole" / "psrl").mkdir()  # unfinished (no summary.json): not merged
     merged = tmp_path / "merged"
+    code, printed = _main(["--merge", str(tmp_path / "a"), str(tmp_path / "b"), "--out", str(merged), "--dry-run"])
+    assert code == 0 and not merged.exists()
+    assert printed == (f"would merge 6 cell(s) into {merged}/: cartpole/true-state, cartpole/e2e, cartpole/psrl, "
+                       "cartpole/adqn, cartpole/repr-first, cartpole/policy-first\n")
     code, printed = _main(["--merge", str(tmp_path / "a"), str(tmp_path / "b"), "--out", str(merged)])
     assert code == 0, printed
     assert printed.startswith("merged 6 cell(s) (cartpole/true-state, cartpole/e2e, cartpole/psrl, cartpole/adqn,")

@@ -17,7 +17,7 @@ $(STAMP): pyproject.toml
 test: setup
 	$(BIN)/python -m pytest -n auto --dist loadfile
 
-# CartPole from 36x36 pixels, PSRL-0, 8 seeds in one program: 5 to 12 minutes on 2 CPU cores, by the machine.
+# CartPole from 36x36 pixels, PSRL-0, 8 seeds in one program: 4 to 12 minutes on 2 CPU cores, by the machine.
 train: setup
 	$(BIN)/python -m psrl_jax.train --env cartpole --config configs/cartpole-small.yaml --k 0 --seeds 8 --out runs/make-train
 

@@ -357,6 +357,7 @@ def main(argv=None) -> int:
         if a.total_steps is not None:
             overrides["total_steps"] = a.total_steps
         cells = None if a.cells is None else [c.strip() for c in a.cells.split(",")]
+        seeds = 8 if a.seeds is None else a.seeds  # None tells --merge that none was given
         t0 = time.perf_counter()
         if a.merge is not None:
             if overrides or a.seeds is not None:
@@ -369,11 +370,11 @@ def main(argv=None) -> int:
                 return 0
             done = f"merged {len(merged)} cell(s) ({', '.join(merged)})"
         elif a.dry_run:
-            print_plan(plan_grid(names, 8 if a.seeds is None else a.seeds, Path(a.out), overrides, cells), Path(a.out))
+            print_plan(plan_grid(names, seeds, Path(a.out), overrides, cells), Path(a.out))
             return 0
         else:
             with runner.keep_compiled(Path(a.out) / "xla-cache"):
-                run(names, 8 if a.seeds is None else a.seeds, a.out, overrides, not a.no_progress, cells)
+                run(names, seeds, a.out, overrides, not a.no_progress, cells)
             done = f"{len(names)} env(s) in {time.perf_counter() - t0:.0f} s"
     except ConfigError as e:
         print(f"error: {e}", file=sys.stderr)

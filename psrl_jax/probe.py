@@ -121,6 +121,11 @@ def checkpointed(run_dir: Path, agents) -> list[int]:
     return [json.loads(p.read_text())["evals_done"] if p is not None and p.is_file() else 0 for p in progress]
 
 
+def unfinished(evals_done: int, num_evals: int) -> str:
+    """"" for parameters read at the end of training, else a note of how far it had got."""
+    return "" if evals_done == num_evals else f"after {evals_done} of {num_evals} evaluations: the run has not finished"
+
+
 def restore_params(run_dir: str | Path, agents: list[int], part: str = "params"):
     """The parameters (or another TrainState entry, `part`) of `agents` (indices into the run's
     run.json) from their groups' last checkpoints, with a leading axis [len(agents)]. Only that
@@ -237,8 +242,8 @@ def format_report(result: dict) -> str:
              f"per agent (seed {result['seed']}), raw units"]
     width = max(9, *map(len, result["state_names"]))
     for row in result["agents"]:
-        when = "" if row["evals_done"] == result["num_evals"] else \
-            f", after {row['evals_done']} of {result['num_evals']} evaluations (the run has not finished)"
+        when = unfinished(row["evals_done"], result["num_evals"])
+        when = f", {when}" if when else ""
         lines += [f"\nagent {row['agent']} ({row['label']}{when}): MSE {row['raw_mse']:.4g} over {row['test_steps']:,} steps, "
                   f"variance of s {row['state_var']:.4g}, linear probe of g {row['probe_mse']:.4g}",
                   f"  {'dimension':<{width}} {'MSE':>10} {'var(s)':>10} {'explained':>10} {'corr':>7}"]

@@ -83,7 +83,8 @@ def watch(run_dir: str | Path, agents: list[int], seed: int = 0, out: str | Path
             ep["g"] = np.full_like(ep["s"], np.nan)
         ret, mse = float(ep["reward"].sum()), float(np.mean(np.square(ep["g"] - ep["s"])))
         label = ", ".join(f"{k} {v}" for k, v in agent.items())
-        when = "" if evals[j] == config.num_evals else f", after {evals[j]} of {config.num_evals} evaluations"
+        when = probe.unfinished(evals[j], config.num_evals)
+        when = f", {when}" if when else ""
         title = f"{config.env} / {config.method}, agent {i} ({label}{when}): return {ret:g} in {steps} steps" + (
             f", MSE of g {mse:.3g}" if has_g else "")
         stem = out / f"agent-{i:03d}"
@@ -118,8 +119,8 @@ def main(argv=None) -> int:
         return 2
     for row in rows:
         mse = "" if np.isnan(row["state_mse"]) else f", MSE of g {row['state_mse']:.4g}"
-        when = "" if row["evals_done"] == row["num_evals"] else \
-            f" (after {row['evals_done']} of {row['num_evals']} evaluations: the run has not finished)"
+        when = probe.unfinished(row["evals_done"], row["num_evals"])
+        when = f" ({when})" if when else ""
         print(f"agent {row['agent']}{when}: return {row['return']:g} in {row['steps']} steps{mse}; "
               f"wrote {', '.join(row['files'])}")
     return 0

@@ -108,7 +108,7 @@ def test_an_unfinished_run_is_watched_and_probed_from_its_last_checkpoint(runs, 
     for name in ("frames", "s", "g", "action", "reward"):  # the same agent, so the same episode
         np.testing.assert_array_equal(*(np.load(run / "watch-1" / "agent-001.npz")[name] for run in (finished, unfinished)))
     assert probe.main([str(unfinished), "--episodes", "1", "--out", str(tmp_path / "p.json")]) == 0
-    assert "agent 0 (seed=0, K=0, beta=1, after 5 of 8 evaluations (the run has not finished)): MSE" in \
+    assert "agent 0 (seed=0, K=0, beta=1, after 5 of 8 evaluations: the run has not finished): MSE" in \
         capsys.readouterr().out
     assert [a["evals_done"] for a in json.loads((tmp_path / "p.json").read_text())["agents"]] == [5, 5]
     shutil.rmtree(group)  # no checkpoint yet

@@ -147,22 +147,23 @@ def restore_params(run_dir: str | Path, agents: list[int], part: str = "params")
     return jax.tree.map(lambda *x: jnp.stack(x), *chosen)
 
 
-def check_run(run_dir: Path, agents: list[int]) -> tuple[Config, list[dict]]:
-    """-> (config, run.json's agents) of a run whose checkpoints hold `agents`; ConfigError naming
-    what is missing or which agents exist otherwise. The run need not have finished: its agents
-    are then read from their last checkpoints."""
+def check_run(run_dir: Path, agents: list[int]) -> tuple[Config, list[dict], list[int]]:
+    """-> (config, run.json's agents, `checkpointed` for each of them) of a run whose checkpoints
+    hold `agents`; ConfigError naming what is missing or which agents exist otherwise. The run
+    need not have finished: its agents are then read from their last checkpoints."""
     if not (run_dir / "run.json").is_file():
         raise ConfigError(f"{run_dir} holds no run (no run.json): give the --out folder of a train or sweep run")
     config, spec, _ = train.load_run(run_dir)
     bad = [i for i in agents if not 0 <= i < len(spec)]
     if bad:
         raise ConfigError(f"no agent {', '.join(map(str, bad))} in {run_dir}: it has agents 0 to {len(spec) - 1}")
-    missing = [i for i, done in zip(agents, checkpointed(run_dir, agents)) if done == 0]
-    if missing or not any(checkpointed(run_dir, range(len(spec)))):
+    done = checkpointed(run_dir, range(len(spec)))
+    missing = [i for i in agents if done[i] == 0]
+    if missing or not any(done):
         which = f"of agent {', '.join(map(str, missing))} " if missing else ""
         raise ConfigError(f"{run_dir} has no checkpoint {which}yet to read the parameters from: training has not "
                           "reached it")
-    return config, spec
+    return config, spec, done
 
 
 def probe_run(run_dir: str | Path, agents: list[int], episodes: int, seed: int = 0,
@@ -215,16 +216,16 @@ def report(run_dir: str | Path, agents: list[int] | None = None, episodes: int =
     run_dir = Path(run_dir)
     if episodes < 1:
         raise ConfigError(f"--episodes must be >= 1; got {episodes}")
-    config, spec = check_run(run_dir, agents or [])
+    config, spec, done = check_run(run_dir, agents or [])
     if not METHODS[config.method].bottleneck:
         readable = ", ".join(name for name, m in METHODS.items() if m.bottleneck)
         raise ConfigError(f"{run_dir} trained {config.method} agents, which have no state predictor g to probe; "
                           f"methods with g: {readable}")
     if agents is None:  # every agent that has a checkpoint (all, once the run has finished)
-        agents = [i for i, done in enumerate(checkpointed(run_dir, range(len(spec)))) if done]
+        agents = [i for i, evals in enumerate(done) if evals]
     rows = probe_run(run_dir, agents, episodes, seed)
     labels = [train.point_label(spec[i]) for i in agents]
-    evals = checkpointed(run_dir, agents)
+    evals = [done[i] for i in agents]
     result = {"run": str(run_dir), "env": config.env, "method": config.method,
               "state_names": list(config.make_env(pixels=False).state_names), "episodes": episodes,
               "seed": seed, "num_evals": config.num_evals,

@@ -62,12 +62,12 @@ def watch(run_dir: str | Path, agents: list[int], seed: int = 0, out: str | Path
     """Write each agent's episode (module docstring) to `out` -> one dict per agent: "agent"
     (its index), its run.json entry, "return", "steps", "state_mse" (NaN without g) and "files"."""
     run_dir = Path(run_dir)
-    config, spec = probe.check_run(run_dir, agents)
+    config, spec, done = probe.check_run(run_dir, agents)
     out = Path(out) if out is not None else run_dir / "watch"
     out.mkdir(parents=True, exist_ok=True)
     params = probe.restore_params(run_dir, agents)
     env_steps = probe.restore_params(run_dir, agents, "env_steps")
-    evals = probe.checkpointed(run_dir, agents)
+    evals = [done[i] for i in agents]
     episode = jax.jit(make_episode(config))
     names = config.make_env(pixels=False).state_names
     has_g = METHODS[config.method].bottleneck

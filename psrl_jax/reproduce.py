@@ -180,6 +180,14 @@ def select(env: str, cells: list[Cell], names: list[str] | None) -> list[Cell]:
     return chosen
 
 
+def cell_state(folder: Path) -> str:
+    """What a run does with a cell's folder: "finished" (skips it), "resume" (from its checkpoints:
+    its run.json is written before it trains) or "train"."""
+    if (folder / "summary.json").is_file():
+        return "finished"
+    return "resume" if (folder / "run.json").is_file() else "train"
+
+
 def plan_grid(env_names: list[str], seeds: int, out: Path, overrides: dict | None = None,
               cell_names: list[str] | None = None) -> dict[str, list[tuple[Cell, list[dict]]]]:
     """env -> its cells (those of `cell_names`, None: all) with their agents, every cell's folder
@@ -200,11 +208,10 @@ def print_plan(plans: dict, out: Path) -> None:
     todo_agents, todo_steps = 0, 0
     total = sum(map(len, plans.values()))
     for n, (env, cell, agents) in enumerate(((e, c, a) for e, cells in plans.items() for c, a in cells), 1):
-        folder = out / env / cell.name
-        status = ("finished, skipped" if (folder / "summary.json").is_file()
-                  else "resumed from its checkpoints" if (folder / "run.json").is_file() else "to train")
-        if status != "finished, skipped":
+        state = cell_state(out / env / cell.name)
+        if state != "finished":
             todo_agents, todo_steps = todo_agents + len(agents), todo_steps + len(agents) * cell.config.total_steps
+        status = {"finished": "finished, skipped", "resume": "resumed from its checkpoints", "train": "to train"}[state]
         print(f"[{n}/{total}] {status}: {train.plan_line(cell.config, agents, None)}")
     print(f"to train: {todo_agents} agent(s), {todo_steps:,} env steps in all")
 
@@ -223,7 +230,7 @@ def run(env_names: list[str], seeds: int, out: str | Path, overrides: dict | Non
     timing = load_timing(out)
     total, n = sum(map(len, plans.values())), 0
     todo = [(out / env / cell.name, cell, agents) for env, cells in plans.items() for cell, agents in cells
-            if not (out / env / cell.name / "summary.json").is_file()]
+            if cell_state(out / env / cell.name) != "finished"]
     following = {a[0]: b for a, b in zip(todo, todo[1:])}  # folder -> the next cell to train
     ahead = {}  # folder -> its CompileAhead
     for env, cells in plans.items():
@@ -231,10 +238,11 @@ def run(env_names: list[str], seeds: int, out: str | Path, overrides: dict | Non
         for cell, agents in cells:
             n, folder = n + 1, out / env / cell.name
             head = f"[{n}/{total}] {env} / {cell.name}: {len(agents)} agent(s)"
-            if (folder / "summary.json").is_file():
+            state = cell_state(folder)
+            if state == "finished":
                 print(f"{head}, finished earlier: skipped", flush=True)
                 continue
-            resumed = (folder / "run.json").is_file()
+            resumed = state == "resume"
             print(f"{head} ({cell.config.algo}, {cell.config.total_steps:,} env steps each)"
                   f"{', resuming' if resumed else ''}; compiling...", flush=True)
             previous = entry["cells"].get(cell.name, {})  # an interrupted call's time counts too
@@ -312,8 +320,9 @@ def merge(sources: list[str | Path], out: str | Path, env_names=ENVS, cell_names
             if changed:
                 raise ConfigError(f"--merge: {env}'s cells ran other experiments ({'; '.join(changed)}): "
                                   f"{reference} and {folder}")
+    names = [f"{env}/{cell}" for env, cell in incoming]
     if not copy:
-        return [f"{env}/{cell}" for env, cell in incoming]
+        return names
     timing = load_timing(out)
     for (env, cell), folder in incoming.items():
         shutil.copytree(folder, out / env / cell)
@@ -324,7 +333,7 @@ def merge(sources: list[str | Path], out: str | Path, env_names=ENVS, cell_names
         if cell == "psrl" and "probe_s" in source:
             entry["probe_s"] = source["probe_s"]
     save_timing(out, timing)
-    return [f"{env}/{cell}" for env, cell in incoming]
+    return names
 
 
 def build_parser() -> argparse.ArgumentParser:

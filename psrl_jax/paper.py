@@ -473,7 +473,8 @@ def report(data: dict[str, dict], table: list[dict], timing: dict) -> str:
                 "time from its summary; a compile marked ahead ran while the cell before it trained. Each env's "
                 "'all' row names the card its psrl cell ran on.\n\n| env | cell | status | agents | compile s | run s | wall s |\n"
                 "| --- | --- | --- | --- | --- | --- | --- |")
-    for env, entry in timing["envs"].items():
+    for env in (e for e in ENVS if e in timing["envs"]):  # the paper's order, not the order envs ran or merged
+        entry = timing["envs"][env]
         for cell, t in entry["cells"].items():
             text.append(f"| {env} | {cell} | {t['status']} | {t['agents']} | {t.get('compile_s', float('nan')):.1f}"
                         f"{' (ahead)' if t.get('compiled_ahead') else ''} | "

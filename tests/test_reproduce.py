@@ -260,6 +260,15 @@ def test_table1_verdicts_follow_the_numbers():
     assert paper.verdict(tenfold, {"curves": {}, "probe": None}) == ("not run", "no Table 1")
 
 
+def test_the_timing_table_lists_envs_in_the_papers_order():
+    """Envs run or merged in any order (here the reverse) are timed in the paper's order, with the sum."""
+    cell = {"status": "trained", "agents": 2, "compile_s": 1.0, "run_s": 2.0, "wall_s": 3.0}
+    timing = {"envs": {env: {"cells": {"psrl": cell}, "probe_s": 0.5, "wall_s": 3.5} for env in reversed(paper.ENVS)}}
+    text = paper.report({}, [], timing)
+    assert re.findall(r"^\| \*\*(\S+)\*\* \| \*\*all\*\* \|", text, re.M) == list(paper.ENVS)
+    assert text.rstrip().endswith("| **all envs** | | | | | | **21.0** |")
+
+
 def test_a_changed_experiment_is_refused(grid, capsys):
     out, args = grid
     assert reproduce.main([*args, "--total-steps", "192"]) == 2

@@ -67,6 +67,8 @@ class Config:
                             doc="compute dtype of the CNN encoder (parameters and heads stay float32)")
     conv_impl: str = _field("im2col", choices=("im2col", "xla"),
                             doc="convolutions as matrix products and slices (im2col_conv) or XLA's convolution")
+    deterministic: bool = _field(False, doc="compile with XLA's deterministic GPU kernels (xla_gpu_deterministic_ops), "
+                                            "so that a run repeats bit for bit in another process; the CPU's are already")
     state_scale: tuple = _field((), doc="per-dimension scale of s: g predicts s / state_scale (default 1)")
     # DDQN
     buffer_size: int = _field(50_000, low=1, doc="replay capacity in transitions, per agent")

@@ -192,7 +192,7 @@ def probe_run(run_dir: str | Path, agents: list[int], episodes: int, seed: int =
     actor = None if actors is None else stacked(actors)
     keys = jnp.stack([jax.random.split(jax.random.fold_in(jax.random.key(seed), run_agents[i]["seed"]))
                       for i in (agents if actors is None else actors)])
-    collect = jax.jit(jax.vmap(make_collect(config, episodes)))
+    collect = jax.jit(jax.vmap(make_collect(config, episodes)), compiler_options=runner.compiler_options(config))
     fit, test = (jax.device_get(collect(params, hparams, keys[:, j], actor)) for j in (0, 1))  # fit, held-out
     rows = []
     for i, agent in enumerate(spec):

@@ -80,16 +80,20 @@ def plan(env: str, overrides: dict) -> list[Cell]:
             Cell("policy-first", config("policy-first"), fracs)]
 
 
+# config keys that may differ within an experiment: when a run is saved (runner.execute), and
+# whether its kernels sum in a fixed order (runner.compiler_options), never what it computes
+HOW_RUN = ("checkpoint_every", "deterministic")
+
+
 def check_folder(folder: Path, config: Config, agents: list[dict]) -> None:
-    """Refuse a cell folder that holds a run of another config or other agents: skipping or
-    resuming it would mix two experiments. checkpoint_every may differ: it decides only when the
-    run is saved (runner.execute), never what it computes."""
+    """Refuse a cell folder that holds a run of another config (but for HOW_RUN) or other agents:
+    skipping or resuming it would mix two experiments."""
     if not (folder / "run.json").is_file():
         return
     old_config, old_agents, _ = train.load_run(folder)
     old = to_dict(old_config)
     changed = [f"{k} {old[k]!r} there, {v!r} now" for k, v in to_dict(config).items()
-               if old[k] != v and k != "checkpoint_every"]
+               if old[k] != v and k not in HOW_RUN]
     if old_agents != json.loads(json.dumps(agents)):
         changed.append("other agents (seeds or grid)")
     if changed:
@@ -273,11 +277,11 @@ def run(env_names: list[str], seeds: int, out: str | Path, overrides: dict | Non
 
 
 def _experiment(folder: Path) -> tuple[dict, list[int]]:
-    """A cell's config as written, less what differs between the cells of one experiment (method,
-    checkpoint_every), and the seeds of its agents."""
-    config = yaml.safe_load((folder / "config.yaml").read_text())
+    """A cell's config as written (with the defaults of keys added since), less what differs between
+    the cells of one experiment (method, HOW_RUN), and the seeds of its agents."""
+    config = {**to_dict(Config()), **yaml.safe_load((folder / "config.yaml").read_text())}
     seeds = sorted({a["seed"] for a in json.loads((folder / "run.json").read_text())["agents"]})
-    return {k: v for k, v in config.items() if k not in ("method", "checkpoint_every")}, seeds
+    return {k: v for k, v in config.items() if k not in ("method", *HOW_RUN)}, seeds
 
 
 def merge(sources: list[str | Path], out: str | Path, env_names=ENVS, cell_names=None, copy: bool = True) -> list[str]:

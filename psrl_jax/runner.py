@@ -273,6 +273,12 @@ def _state_like(config: Config, trainer, size: int, mesh: Mesh):
     return _like(jax.eval_shape(jax.vmap(trainer.fresh), *_group_inputs(config, size, mesh)), mesh)
 
 
+def compiler_options(config: Config) -> dict | None:
+    """XLA's options for every program of a run of `config` (jax.jit's `compiler_options`). Without
+    deterministic kernels a GPU may pick other kernels, and sum in another order, in each process."""
+    return {"xla_gpu_deterministic_ops": True} if config.deterministic else None
+
+
 def compile_programs(config: Config, trainer, size: int) -> Programs:
     """Compile `trainer`'s programs for groups of `size` agents from shapes alone: nothing runs
     and no state is allocated, so this can run (in another thread) while another run trains."""
@@ -282,8 +288,9 @@ def compile_programs(config: Config, trainer, size: int) -> Programs:
     keys, hparams = _group_inputs(config, size, mesh)
     state = _state_like(config, trainer, size, mesh)
     start = jax.ShapeDtypeStruct((), jnp.int32, sharding=NamedSharding(mesh, P()))
-    programs = (fresh.lower(keys, hparams).compile(), prefill.lower(state, hparams).compile(),
-                run.lower(state, hparams, start).compile())
+    options = compiler_options(config)
+    programs = (fresh.lower(keys, hparams).compile(options), prefill.lower(state, hparams).compile(options),
+                run.lower(state, hparams, start).compile(options))
     return Programs(trainer, size, *programs, time.perf_counter() - t0)
 
 

@@ -68,7 +68,7 @@ def watch(run_dir: str | Path, agents: list[int], seed: int = 0, out: str | Path
     params = probe.restore_params(run_dir, agents)
     env_steps = probe.restore_params(run_dir, agents, "env_steps")
     evals = [done[i] for i in agents]
-    episode = jax.jit(make_episode(config))
+    episode = jax.jit(make_episode(config), compiler_options=runner.compiler_options(config))
     names = config.make_env(pixels=False).state_names
     has_g = METHODS[config.method].bottleneck
     rows = []

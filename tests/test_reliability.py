@@ -89,12 +89,17 @@ def test_a_ctrl_c_that_aborts_ends_in_one_line_that_says_what_is_kept(tmp_path, 
 
 
 def test_same_config_and_seed_give_bit_identical_metrics():
+    """And so with XLA's deterministic GPU kernels asked for: the option compiles, and on the CPU,
+    whose kernels are deterministic already, changes nothing (what it does on a GPU is measured on
+    one: BENCHMARKS.md)."""
     config = make_config("pendulum", overrides={**TINY, "total_steps": 64, "rollout_len": 8, "minibatches": 2,
                                                 "num_evals": 2})
     a = train.run(config, seeds=2, progress=False)["metrics"]
     b = train.run(config, seeds=2, progress=False)["metrics"]
+    c = train.run(config.replace(deterministic=True), seeds=2, progress=False)["metrics"]
     for name in a:
         np.testing.assert_array_equal(a[name], b[name], err_msg=name)
+        np.testing.assert_array_equal(a[name], c[name], err_msg=name)
 
 
 def test_a_checkpoint_that_cannot_be_written_raises_write_failed_and_leaves_nothing(tmp_path):

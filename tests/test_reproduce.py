@@ -275,7 +275,8 @@ def test_a_changed_experiment_is_refused(grid, capsys):
     err = capsys.readouterr().err.strip()
     assert re.fullmatch(r"error: .*true-state holds a run of another experiment \(total_steps 160 there, 192 now\)"
                         r"; delete it or choose another --out", err)
-    code, printed = _main([*args, "--set", "checkpoint_every=1"])  # when to save is not the experiment
+    # when to save, and whether the GPU's kernels sum in a fixed order, are not the experiment
+    code, printed = _main([*args, "--set", "checkpoint_every=1", "--set", "deterministic=true"])
     assert code == 0 and printed.count("finished earlier: skipped") == 6
 
 
@@ -311,8 +312,13 @@ def test_a_grid_run_in_two_parts_merges_into_the_grid_run_whole(grid, tmp_path, 
     assert capsys.readouterr().err == (f"error: --merge: cartpole/true-state is in {merged / 'cartpole' / 'true-state'}"
                                        f" and in {tmp_path / 'a'}; delete one of them\n")
     config = tmp_path / "b" / "cartpole" / "adqn" / "config.yaml"
-    config.write_text(config.read_text().replace("gamma: 0.99", "gamma: 0.9"))
     shutil.rmtree(merged / "cartpole" / "adqn")
+    # a config written before a key was added (here deterministic) holds that key's default
+    config.write_text(config.read_text().replace("deterministic: false\n", ""))
+    assert "deterministic" not in config.read_text()
+    assert reproduce.main(["--merge", str(tmp_path / "b"), "--out", str(merged), "--cells", "adqn"]) == 0
+    shutil.rmtree(merged / "cartpole" / "adqn")
+    config.write_text(config.read_text().replace("gamma: 0.99", "gamma: 0.9"))
     before = sorted(merged.rglob("*"))
     assert reproduce.main(["--merge", str(tmp_path / "b"), "--out", str(merged), "--cells", "adqn"]) == 2
     assert "error: --merge: cartpole's cells ran other experiments (gamma 0.99 in true-state, 0.9 in adqn)" \

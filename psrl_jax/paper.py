@@ -430,9 +430,16 @@ def method_table(data: dict) -> str:
     return "\n".join(lines) + "\n"
 
 
+def _agreeing(verdicts: list[str]) -> str:
+    """'2 of 4', and what did not count, as '2 of 4 (1 not run)'."""
+    others = [f"{verdicts.count(v)} {v}" for v in ("no signal", "not run") if v in verdicts]
+    return f"{verdicts.count('agrees')} of {len(verdicts)}" + (f" ({', '.join(others)})" if others else "")
+
+
 def report(data: dict[str, dict], table: list[dict], timing: dict) -> str:
-    """report.md: per env (in the paper's order, every env of the paper, run or not) our numbers
-    and each of the paper's claims with its verdict; Table 1; timing."""
+    """report.md: how many of the paper's claims agree, per env and section; then per env (in the
+    paper's order, every env of the paper, run or not) our numbers and each claim with its verdict;
+    Table 1; timing."""
     devices = sorted({d["device"] for d in data.values() if d["device"]})
     text = [
         "# psrl-jax against the paper, env by env\n",
@@ -451,21 +458,34 @@ def report(data: dict[str, dict], table: list[dict], timing: dict) -> str:
         "trained by RL alone (beta = 0).\n",
         "With few seeds or short budgets the verdicts say little (the paper gives neither its seeds nor its "
         "budgets).\n"]
+    algos = {env: data[env]["algo"] if env in data else DEFAULT_ALGO[env] for env in ENVS}
+    runs = {env: data[env] if env in data and data[env]["curves"] else {"env": env, "curves": {}, "probe": None}
+            for env in ENVS}
+    rows = {env: {section: [(claim, *verdict(claim, runs[env])) for claim in claims]
+                  for section, claims in paper_claims(env, algos[env]).items()} for env in ENVS}
+    sections = list(rows[ENVS[0]])
+    text.append("## Summary\n\nVerdicts that agree, of the claims tested per env and section, each one in the "
+                "env's tables below (two of Interpretability's per env are not the paper's: the linear-probe "
+                "comparisons of DESIGN.md).\n\n| env | " + " | ".join(s.capitalize() for s in sections) + " | all |\n| --- |"
+                + " --- |" * (len(sections) + 1))
+
+    def summary_row(name: str, envs: list[str]) -> str:
+        per = [[result for env in envs for _, result, _ in rows[env].get(s, [])] for s in sections]
+        return f"| {name} | " + " | ".join(map(_agreeing, per)) + f" | {_agreeing(sum(per, []))} |"
+
+    text += [summary_row(TITLES[env], [env]) for env in ENVS] + [summary_row("**all envs**", list(ENVS)), ""]
     for env in ENVS:
-        d = data.get(env)
-        algo = d["algo"] if d else DEFAULT_ALGO[env]
+        d, algo = runs[env], algos[env]
         figures = ("2 and 4" if algo == "ddqn" else "3 and 5")
         text.append(f"## {TITLES[env]} ({algo.upper()}; Figures {figures})\n")
-        if d and d["curves"]:
+        if d["curves"]:
             seeds = max(len(c["seeds"]) for c in d["curves"].values())
             text.append(f"{d['total_steps']:,} env steps per agent, {seeds} seeds.\n\n" + method_table(d))
         else:
             text.append("Not run.\n")
-            d = {"env": env, "curves": {}, "probe": None}
-        for section, claims in paper_claims(env, algo).items():
+        for section, claims in rows[env].items():
             text.append(f"**{section.capitalize()}**\n\n| paper's claim | our numbers | verdict |\n| --- | --- | --- |")
-            for claim in claims:
-                result, numbers = verdict(claim, d)
+            for claim, result, numbers in claims:
                 text.append(f"| {claim.text} | {numbers} | {result} |")
             text.append("")
     text.append("## Table 1\n\n" + (table1_markdown(table) if table else "Not run.\n"))

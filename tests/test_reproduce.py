@@ -90,13 +90,20 @@ def test_every_output_is_written(grid):
     assert "## PSRL-0's g per dimension of s" in table1_md and "| CartPole | theta_dot | 2 |" in table1_md
     report = (out / "report.md").read_text()
     assert [h for h in re.findall(r"^## (.+?)(?: \(|$)", report, re.M)] == \
-        [paper.TITLES[e] for e in paper.ENVS] + ["Table 1", "Timing"]
+        ["Summary"] + [paper.TITLES[e] for e in paper.ENVS] + ["Table 1", "Timing"]
     verdicts = re.findall(r"\| (agrees|does not agree|no signal|not run) \|$", report, re.M)
     claims = [c for env in paper.ENVS for part in paper.paper_claims(env, DEFAULT_ALGO[env]).values()
               for c in part]
     assert len(verdicts) == len(claims)  # every claim of every env has its verdict
     acrobot = report.split("## Acrobot")[1].split("## CartPole")[0]
     assert "Not run." in acrobot and set(re.findall(r"\| (agrees|does not agree|no signal|not run) \|", acrobot)) == {"not run"}
+    # the summary counts the verdicts of each env's tables
+    summary = dict(re.findall(r"^\| (Acrobot|CartPole) \|.* \| ([^|]+) \|$", report.split("## Acrobot")[0], re.M))
+    assert summary["Acrobot"] == "0 of 12 (12 not run)" and len(re.findall(r"not run \|$", acrobot, re.M)) == 12
+    verdict = r"\| (agrees|does not agree|no signal|not run) \|$"
+    cartpole = re.findall(verdict, report.split("## CartPole (")[1].split("## ")[0], re.M)
+    assert cartpole and "not run" not in cartpole
+    assert summary["CartPole"].startswith(f"{cartpole.count('agrees')} of {len(cartpole)}")
     solved = re.search(r"PSRL-0 solves CartPole-v1 .*\| PSRL-0 final return ([\d.]+) \+- [\d.]+ \| (.+) \|", report)
     assert float(solved[1]) < 475 and solved[2] == "does not agree"  # 160 env steps: far from solved
     device = json.loads((out / "cartpole" / "psrl" / "summary.json").read_text())["device"]

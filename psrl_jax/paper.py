@@ -466,8 +466,8 @@ def report(data: dict[str, dict], table: list[dict], timing: dict) -> str:
     sections = list(rows[ENVS[0]])
     text.append("## Summary\n\nVerdicts that agree, of the claims tested per env and section, each one in the "
                 "env's tables below (two of Interpretability's per env are not the paper's: the linear-probe "
-                "comparisons of DESIGN.md).\n\n| env | " + " | ".join(s.capitalize() for s in sections) + " | all |\n| --- |"
-                + " --- |" * (len(sections) + 1))
+                "comparisons of DESIGN.md).\n\n| env | " + " | ".join(s.capitalize() for s in sections)
+                + " | all |\n| --- |" + " --- |" * (len(sections) + 1))
 
     def summary_row(name: str, envs: list[str]) -> str:
         per = [[result for env in envs for _, result, _ in rows[env].get(s, [])] for s in sections]

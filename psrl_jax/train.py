@@ -96,10 +96,19 @@ def run(config: Config, grid: dict | None = None, seeds: int = 1, base_seed: int
 
 def execute(config: Config, agents: list[dict], out=None, progress: bool = True, chunk=None,
             programs: runner.Programs | None = None) -> dict:
-    """runner.execute with a progress bar; with `out`, metrics.csv holds every evaluation so far
-    from each checkpoint on, so a long or interrupted run can be looked at before it ends."""
+    """runner.execute with a progress bar; with `out`, metrics.csv and curves.png hold every
+    evaluation so far from each checkpoint on, so a long or interrupted run can be looked at
+    before it ends."""
     bar = Progress(config.num_evals, progress)
-    saved = None if out is None else lambda groups: write_metrics(Path(out), config, agents, groups)
+
+    def saved(groups):
+        write_metrics(Path(out), config, agents, groups)
+        finished = sum(len(g["env_steps"]) for g in groups) == len(agents) and \
+            groups[-1]["env_steps"].shape[1] == config.num_evals
+        if not finished:  # a finished run's are drawn by write_outputs
+            write_curves(Path(out), config, agents, groups)
+
+    saved = None if out is None else saved
     try:
         result = runner.execute(config, agents, out, bar, chunk, programs=programs, saved=saved)
     finally:
@@ -215,7 +224,6 @@ def write_outputs(out: Path, config: Config, result, summary) -> None:
     m = result["metrics"]
     write_metrics(out, config, result["agents"], [m])
     state_names = config.make_env(pixels=False).state_names
-    names = hparam_names(result["agents"])
     timing = ("compile_s", "run_s", "env_steps_per_s", "checkpoint_s", "device")
     info = {key: result[key] for key in ("compile_s", "run_s", "env_steps_per_agent", "env_steps_per_s", "checkpoint_s", "groups", "chunk")}
     info.update(device=jax.devices()[0].device_kind, agents=len(result["agents"]), state_names=list(state_names),
@@ -223,12 +231,28 @@ def write_outputs(out: Path, config: Config, result, summary) -> None:
     if result["steps_run"] == 0 and (out / "summary.json").exists():  # a finished run opened again: keep its timing
         info.update({k: v for k, v in json.loads((out / "summary.json").read_text()).items() if k in timing})
     (out / "summary.json").write_text(json.dumps(info, indent=1))
-    groups = defaultdict(list)
-    for i, a in enumerate(result["agents"]):
-        groups[point_label({n: a[n] for n in names})].append(i)
+    write_curves(out, config, result["agents"], [m])
+
+
+def write_curves(out: Path, config: Config, agents: list[dict], groups: list[dict]) -> None:
+    """curves.png: return and state MSE against env steps per grid point (mean, spread over seeds).
+    groups as for write_metrics. Of a run not yet finished it draws the groups with the most
+    evaluations: the groups done while a later one trains (its agents join when it is done), else
+    the first so far."""
+    if jax.process_index() != 0:
+        return
+    evals = max(g["env_steps"].shape[1] for g in groups)
+    drawn = [g for g in groups if g["env_steps"].shape[1] == evals]  # the first groups: all but a last one begun
+    m = {k: np.concatenate([g[k] for g in drawn]) for k in ("env_steps", "return", "state_mse")}
+    names = hparam_names(agents)
+    points = defaultdict(list)
+    for i, a in enumerate(agents[: len(m["env_steps"])]):
+        points[point_label({n: a[n] for n in names})].append(i)
     curves = {name: {"env_steps": m["env_steps"][idx[0]], "return": m["return"][idx], "state_mse": m["state_mse"][idx]}
-              for name, idx in groups.items()}
-    plots.learning_curves(curves, out / "curves.png", f"{config.env}: {config.method} ({config.algo})")
+              for name, idx in points.items()}
+    partial = out / "curves.tmp.png"
+    plots.learning_curves(curves, partial, f"{config.env}: {config.method} ({config.algo})")
+    partial.replace(out / "curves.png")
 
 
 def print_summary(config: Config, result, summary) -> None:

@@ -51,6 +51,7 @@ def test_a_run_killed_half_way_and_resumed_ends_with_the_uninterrupted_metrics(t
     assert 1 <= done < 8 and f"--resume {interrupted}" in err
     assert "SIGTERM: stopping after the evaluation segment that is running, with a checkpoint\n" in err
     so_far = (interrupted / "metrics.csv").read_text().splitlines()  # as the last checkpoint left it
+    assert (interrupted / "curves.png").stat().st_size > 10_000  # and its figure
 
     assert train.main(["--resume", str(interrupted), "--no-progress"]) == 0
     uninterrupted = tmp_path / "uninterrupted"
@@ -178,6 +179,31 @@ def test_chunks_equal_the_chunks_run_by_hand(monkeypatch, tmp_path):
         alone = runner.execute(config, [agent], chunk=1)["metrics"]
         for name, value in alone.items():
             np.testing.assert_array_equal(chunked["metrics"][name][i], value[0], err_msg=name)
+
+
+def test_the_curves_of_an_unfinished_run_draw_the_groups_with_the_most_evaluations(tmp_path, monkeypatch):
+    """Groups of 2 agents: the first done (4 evaluations), the second (1 agent) with 2 so far."""
+    agents = [{"seed": 0, "k": 0}, {"seed": 1, "k": 0}, {"seed": 0, "k": 2}]
+    steps = np.array([[10, 20, 30, 40]] * 2)
+    first = {"env_steps": steps, "return": np.array([[1., 2, 3, 4], [5, 6, 7, 8]]), "state_mse": np.ones((2, 4))}
+    second = {"env_steps": steps[:1, :2], "return": np.array([[9., 10]]), "state_mse": np.ones((1, 2))}
+    drawn = {}
+    monkeypatch.setattr(train.plots, "learning_curves",
+                        lambda curves, path, title: drawn.update(curves) or Path(path).write_bytes(b"png"))
+    config = make_config("cartpole", overrides={"num_evals": 4})
+    train.write_curves(tmp_path, config, agents, [first, second])
+    assert list(drawn) == ["K=0"] and (tmp_path / "curves.png").read_bytes() == b"png"  # the second joins when done
+    np.testing.assert_array_equal(drawn["K=0"]["env_steps"], [10, 20, 30, 40])
+    np.testing.assert_array_equal(drawn["K=0"]["return"], [[1, 2, 3, 4], [5, 6, 7, 8]])
+    drawn.clear()
+    train.write_curves(tmp_path, config, agents, [{k: v[:, :3] for k, v in first.items()}])  # the second not begun
+    assert list(drawn) == ["K=0"]
+    np.testing.assert_array_equal(drawn["K=0"]["return"], [[1, 2, 3], [5, 6, 7]])
+    drawn.clear()
+    second = {"env_steps": steps[:1], "return": np.array([[9., 10, 11, 12]]), "state_mse": np.ones((1, 4))}
+    train.write_curves(tmp_path, config, agents, [first, second])  # both done
+    assert list(drawn) == ["K=0", "K=2"]
+    np.testing.assert_array_equal(drawn["K=2"]["return"], [[9, 10, 11, 12]])
 
 
 def test_a_non_finite_loss_stops_the_run_naming_the_agent(tmp_path, capsys):

@@ -437,7 +437,7 @@ def _agreeing(verdicts: list[str]) -> str:
 
 
 def report(data: dict[str, dict], table: list[dict], timing: dict) -> str:
-    """report.md: how many of the paper's claims agree, per env and section; then per env (in the
+    """report.md: how many of the claims tested agree, per env and section; then per env (in the
     paper's order, every env of the paper, run or not) our numbers and each claim with its verdict;
     Table 1; timing."""
     devices = sorted({d["device"] for d in data.values() if d["device"]})

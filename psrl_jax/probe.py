@@ -117,8 +117,11 @@ def checkpointed(run_dir: Path, agents) -> list[int]:
     """The evaluations that each of `agents` (indices into run.json) had run at its group's last
     checkpoint (a finished run's: all of them); 0 for an agent whose group has none yet."""
     size = _group_size(run_dir)
-    progress = [run_dir / "checkpoint" / f"group-{i // size:03d}" / "progress.json" if size else None for i in agents]
-    return [json.loads(p.read_text())["evals_done"] if p is not None and p.is_file() else 0 for p in progress]
+    if size is None:
+        return [0 for _ in agents]
+    progress = {g: run_dir / "checkpoint" / f"group-{g:03d}" / "progress.json" for g in {i // size for i in agents}}
+    done = {g: json.loads(p.read_text())["evals_done"] if p.is_file() else 0 for g, p in progress.items()}  # once a group
+    return [done[i // size] for i in agents]
 
 
 def unfinished(evals_done: int, num_evals: int) -> str:

@@ -310,7 +310,7 @@ def merge(sources: list[str | Path], out: str | Path, env_names=ENVS, cell_names
                 incoming[(env, cell)] = folder
     if not incoming:
         raise ConfigError(f"--merge: no finished cell of {', '.join(env_names)} in {', '.join(map(str, sources))}")
-    for env in {env for env, _ in incoming}:
+    for env in dict.fromkeys(env for env, _ in incoming):  # in the order found: the same first refusal on every run
         cells = {c: out / env / c for c in CELLS if (out / env / c / "run.json").is_file()}
         cells.update({c: folder for (e, c), folder in incoming.items() if e == env})
         (first, reference), *others = cells.items()
@@ -328,9 +328,10 @@ def merge(sources: list[str | Path], out: str | Path, env_names=ENVS, cell_names
     if not copy:
         return names
     timing = load_timing(out)
+    timings = {s: load_timing(s) for s in {f.parent.parent for f in incoming.values()}}  # each source's, read once
     for (env, cell), folder in incoming.items():
         shutil.copytree(folder, out / env / cell)
-        source = load_timing(folder.parent.parent)["envs"].get(env, {})
+        source = timings[folder.parent.parent]["envs"].get(env, {})
         entry = timing["envs"].setdefault(env, {"cells": {}})
         if cell in source.get("cells", {}):
             entry["cells"][cell] = source["cells"][cell]

@@ -245,7 +245,7 @@ class PixelEnv:
         frame = self._frame(env_state, marks)
         if shifts_stack():
             # Shifting the ordered stack (head = age = L - 1 for good) is faster on the CPU; the
-            # ring's one-frame write in place was 3 to 4.5 times faster on an H200 (BENCHMARKS.md).
+            # ring's one-frame write in place is faster on a GPU (docs/performance.md).
             # ordered_stack is the ring itself here, and puts a ring from another backend (a
             # resumed checkpoint) in order.
             frames = push_frame(ordered_stack(state), frame, done)

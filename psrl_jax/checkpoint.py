@@ -1,20 +1,12 @@
-"""Orbax checkpoints of a (vmapped) TrainState, PRNG keys included, and of a run's progress.
-
-A run's checkpoint folder holds, per group of agents, `evals-NNNN/` (the TrainState after
-NNNN evaluations), `evals-NNNN.npz` (the metrics so far) and `progress.json` (which NNNN is
-current), written in that order so that an interruption at any moment leaves the previous
-checkpoint intact.
-"""
+"""Orbax checkpoints of any pytree of arrays, a (vmapped) TrainState with its typed PRNG keys
+included: save, restore whole or one entry of it. Where a run keeps them: run_folder.py."""
 
 from __future__ import annotations
 
-import json
-import os
 import shutil
 from pathlib import Path
 
 import jax
-import numpy as np
 import orbax.checkpoint as ocp
 
 
@@ -41,14 +33,21 @@ class WriteFailed(Exception):
     """A checkpoint could not be written (a full disk, a file size limit); nothing of it is left."""
 
 
+def _write(path: Path, tree) -> None:
+    checkpointer = ocp.StandardCheckpointer()
+    try:
+        checkpointer.save(path, tree, force=True)
+        checkpointer.wait_until_finished()
+    finally:
+        checkpointer.close()
+
+
 def save(path: str | Path, tree) -> Path:
     """Write `tree` (any pytree of arrays, typed PRNG keys allowed) to the folder `path`.
     Raises WriteFailed, with the system's reason, when it cannot be written."""
     path = Path(path).resolve()
-    checkpointer = ocp.StandardCheckpointer()
     try:
-        checkpointer.save(path, _raw(tree), force=True)
-        checkpointer.wait_until_finished()
+        _write(path, _raw(tree))
     except (OSError, ValueError) as e:  # orbax reports a failed write as a ValueError with the OS's words
         for partial in path.parent.glob(f"{path.name}.orbax-checkpoint-tmp*"):  # give the space back
             shutil.rmtree(partial, ignore_errors=True)
@@ -95,32 +94,3 @@ def restore_part(path: str | Path, name: str):
     args = ocp.args.PyTreeRestore(item=item, restore_args=jax.tree.map(lambda _: ocp.ArrayRestoreArgs(sharding=device), item),
                                   partial_restore=True)
     return checkpointer.restore(path, args=args)[name]
-
-
-def save_progress(folder: str | Path, state, metrics: dict, evals_done: int) -> None:
-    """Checkpoint a group of agents after `evals_done` evaluations; metrics: name -> [agents, evals_done, ...]."""
-    folder = Path(folder)
-    folder.mkdir(parents=True, exist_ok=True)
-    name = f"evals-{evals_done:04d}"
-    save(folder / name, state)  # every process writes its own agents' arrays
-    if jax.process_index() != 0:  # the rest is the same in every process: one writes it
-        return
-    np.savez(folder / f"{name}.npz", **metrics)
-    tmp = folder / "progress.json.tmp"
-    tmp.write_text(json.dumps({"evals_done": evals_done}))
-    os.replace(tmp, folder / "progress.json")
-    for old in folder.glob("evals-*"):  # earlier checkpoints of this group
-        if not old.name.startswith(name):
-            shutil.rmtree(old) if old.is_dir() else old.unlink()
-
-
-def load_progress(folder: str | Path, like):
-    """-> (state, metrics, evals_done) of the group's latest checkpoint, or None if it has none."""
-    folder = Path(folder)
-    if not (folder / "progress.json").is_file():
-        return None
-    done = json.loads((folder / "progress.json").read_text())["evals_done"]
-    name = f"evals-{done:04d}"
-    with np.load(folder / f"{name}.npz") as data:
-        metrics = {k: data[k] for k in data.files}
-    return restore(folder / name, like), metrics, done

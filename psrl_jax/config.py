@@ -136,7 +136,7 @@ class HParams:
 
     def learning_rate(self, progress: jnp.ndarray) -> jnp.ndarray:
         """Adam's step size at `progress` (env steps / total_steps, float[]): lr, decayed linearly
-        by lr_decay (tried against DDQN's late collapse on CartPole: RESULTS.md)."""
+        by lr_decay (against DDQN's late collapse on CartPole: docs/results.md)."""
         return self.lr * (1.0 - self.lr_decay * jnp.clip(progress, 0.0, 1.0))
 
 
@@ -214,6 +214,19 @@ def make_config(env: str | None = None, config_file: str | None = None, override
     return config
 
 
+def check_env(name: str) -> None:
+    """ConfigError naming the valid envs unless `name` is one."""
+    if name not in envs.REGISTRY:
+        raise ConfigError(f"unknown env {name!r}; valid envs: {', '.join(envs.REGISTRY)}")
+
+
+def config_from_flags(env: str, config_file, overrides: dict, **flags) -> Config:
+    """The config a command line gives: `config_file` (default configs/<env>.yaml), then `overrides`
+    (the parsed --set KEY=VALUE items), then the config keys of `flags` that were given (not None)."""
+    given = {key: value for key, value in flags.items() if value is not None}
+    return make_config(env, config_file, {**overrides, **given})
+
+
 def conv_output_size(size: int, conv) -> int:
     """Side of the CNN's last feature map for a `size` x `size` input (VALID padding)."""
     for _, kernel, stride in conv:
@@ -231,8 +244,7 @@ def validate(config: Config) -> None:
         if low is not None and value < low or high is not None and value > high:
             rng = f">= {low}" if high is None else f"in [{low}, {high}]"
             raise ConfigError(f"{name} must be {rng}; got {value!r}")
-    if config.env not in envs.REGISTRY:
-        raise ConfigError(f"unknown env {config.env!r}; valid envs: {', '.join(envs.REGISTRY)}")
+    check_env(config.env)
     method = METHODS[config.method]
     if method.algo and config.algo != method.algo:
         raise ConfigError(f"method {config.method} runs with algo {method.algo}; got algo {config.algo}")

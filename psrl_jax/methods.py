@@ -1,4 +1,4 @@
-"""Methods of the paper as switches over one network and one loss (DESIGN section 1).
+"""Methods of the paper as switches over one network and one loss.
 
 | method          | policy input                   | losses                                      |
 | --------------- | ------------------------------ | ------------------------------------------- |

@@ -53,7 +53,7 @@ def im2col_conv(x, kernel, stride: int):
     x f32[B, H, W, C], kernel f32[k, k, C, F] -> f32[B, H', W', F], equal to
     `lax.conv_general_dilated`. Why: XLA's CPU backend runs convolution gradients inside a
     `while` loop (our training scan) about ten times slower, and on the GPU under vmap over
-    agents XLA's convolution is a grouped one, slower than a batched matmul (BENCHMARKS.md).
+    agents XLA's convolution is a grouped one, slower than a batched matmul (docs/performance.md).
     Where the stride divides the kernel, space-to-depth first makes the stride 1. Then of
     two equal forms the one that moves fewer bytes: im2col (k^2 slices of x side by side,
     times the kernel: oh*ow*k^2*C values) or shift-add (x times the kernel's k^2 taps at every
@@ -82,7 +82,7 @@ class Conv(nn.Module):
     kernel_size: int
     stride: int
     # "im2col" or "xla". Under vmap over agents' weights XLA's convolution becomes a grouped
-    # one, im2col a batched matmul: 1.7x faster for 8 DDQN agents on an H200 (BENCHMARKS.md).
+    # one, im2col a batched matmul: faster for DDQN agents under vmap (docs/performance.md).
     impl: str = "im2col"
     dtype: str = "float32"  # compute dtype; the parameters stay float32
 

@@ -16,7 +16,7 @@ With `keep_terminal` = R > 0 the buffer also keeps its R newest terminal transit
 whole, as a stack) in a second, circular store that the time axis does not overwrite, and
 samples uniformly over the union of both stores. An agent that has stopped failing keeps
 replaying how it failed: without them DDQN's targets on CartPole all approach 1 / (1 - gamma),
-the actions' values merge, and a policy that held 500 falls back (RESULTS.md).
+the actions' values merge, and a policy that held 500 falls back (docs/results.md).
 """
 
 from __future__ import annotations

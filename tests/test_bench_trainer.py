@@ -5,19 +5,21 @@ from __future__ import annotations
 import json
 import math
 
-from psrl_jax import bench, runner
-from psrl_jax.config import make_config
+from conftest import TINY_DDQN, sets
 
-TINY = {"image_size": 16, "frame_stack": 2, "conv": [[8, 4, 2]], "hidden": 16, "num_envs": 2, "eval_envs": 2,
-        "buffer_size": 64, "batch_size": 8, "learning_starts": 16, "target_every": 8, "eps_decay_steps": 64,
-        "num_evals": 2, "total_steps": 96}
-SETS = [f"--set={k}={json.dumps(v)}" for k, v in TINY.items()]
+from psrl_jax import bench, ddqn, memory
+from psrl_jax.benchmarks import kernel_table
+from psrl_jax.config import make_config
+from psrl_jax.trainers import make_trainer
+
+TINY = {**TINY_DDQN, "total_steps": 96}
+SETS = sets(TINY)
 
 
 def test_chunks_fills_twice_the_memory_and_finds_the_chunks_equal_to_runs_by_hand(tmp_path, monkeypatch, capsys):
     config = make_config("cartpole", overrides=TINY)
-    per_agent = runner.agent_bytes(config, runner.TRAINERS["ddqn"].make_train(config))
-    monkeypatch.setattr(runner, "device_memory_bytes", lambda: int(1.05 * per_agent / runner.MEMORY_FRACTION))
+    per_agent = memory.agent_bytes(config, make_trainer(config))
+    monkeypatch.setattr(memory, "device_memory_bytes", lambda: int(1.05 * per_agent / memory.MEMORY_FRACTION))
     assert bench.main(["chunks", "--json", str(tmp_path / "c.json"), *SETS]) == 0
     figures = json.loads((tmp_path / "c.json").read_text())
     # one agent fits in 70% of the memory; twice the memory holds 2 x 1.05 / 0.7 = 3 agents: 3 groups of 1
@@ -31,7 +33,8 @@ def test_scaling_times_the_seeds_alone_and_the_grid(tmp_path):
     assert bench.main(["scaling", "--grid", "k=0,1", "--seeds", "1", "--json", str(tmp_path / "s.json"), *SETS]) == 0
     figures = json.loads((tmp_path / "s.json").read_text())
     assert figures["base"]["agents"] == 1 and figures["grid"]["agents"] == 2
-    assert figures["run_ratio"] == figures["grid"]["run_s"] / figures["base"]["run_s"] > 0
+    for run in (figures["base"], figures["grid"]):  # the wall time holds the compile and the run, timed apart
+        assert run["groups"] == 1 and run["wall_s"] >= run["compile_s"] + run["run_s"] and run["run_s"] > 0
 
 
 def test_a_key_that_changes_shapes_is_refused(capsys):
@@ -57,12 +60,12 @@ def _trace(with_streams: bool):
 
 
 def test_kernel_table_sums_the_device_streams_kernels_by_name_per_update():
-    table = bench.kernel_table(_trace(True), updates=2)
+    table = kernel_table(_trace(True), updates=2)
     # by hand: gemm 30 + 50 us, fusion 10 us, over 2 updates; span 100 .. 250 us; the host and XLA Ops lines left out
     assert table["kernels"] == 1.5 and table["busy_ms"] == 0.045 and table["span_ms"] == 0.075
     assert table["top"] == [{"name": "gemm", "us": 40.0, "calls": 1.0}, {"name": "fusion", "us": 5.0, "calls": 0.5}]
-    assert bench.kernel_table(_trace(False), updates=1, top=1)["top"] == [{"name": "gemm", "us": 80.0, "calls": 2.0}]
-    empty = bench.kernel_table(_trace(False)[:1] + _trace(False)[-1:], updates=1)
+    assert kernel_table(_trace(False), updates=1, top=1)["top"] == [{"name": "gemm", "us": 80.0, "calls": 2.0}]
+    empty = kernel_table(_trace(False)[:1] + _trace(False)[-1:], updates=1)
     assert empty["kernels"] == 0 and empty["top"] == [] and math.isnan(empty["span_ms"])
 
 
@@ -70,6 +73,6 @@ def test_profile_on_the_cpu_reports_the_wall_time_per_update(tmp_path, capsys):
     assert bench.main(["profile", "--seeds", "2", "--json", str(tmp_path / "p.json"), *SETS]) == 0
     figures = json.loads((tmp_path / "p.json").read_text())
     config = make_config("cartpole", overrides=TINY)
-    assert figures["updates"] == runner.TRAINERS["ddqn"].budget(config)["updates_per_eval"]
+    assert figures["updates"] == ddqn.budget(config)["updates_per_eval"]
     assert figures["wall_ms"] > 0 and figures["kernels"] == 0
     assert "no device kernels" in capsys.readouterr().out

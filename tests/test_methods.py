@@ -4,17 +4,17 @@ method from the CLI on a tiny budget."""
 from __future__ import annotations
 
 import csv
-import json
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from conftest import TINY_DDQN, TINY_PPO, sets
 
-from psrl_jax import runner, train
+from psrl_jax import train
 from psrl_jax.config import HParams, make_config
 from psrl_jax.methods import METHODS, phase
-from test_train import TINY_DDQN, TINY_PPO
+from psrl_jax.trainers import make_trainer
 
 
 @pytest.mark.parametrize("progress,expected", [
@@ -50,7 +50,7 @@ def test_the_pretrained_part_stays_frozen_after_the_switch(env, method, tiny):
     """Switch at 50% of four evaluation segments: the first is all pretraining, the last two
     all after the switch."""
     config = make_config(env, overrides={**tiny, "method": method, "num_evals": 4})
-    trainer = runner.TRAINERS[config.algo].make_train(config)
+    trainer = make_trainer(config)
     hp = HParams.from_config(config, pretrain_frac=0.5)
     run = jax.jit(trainer.run, static_argnums=3)
     states = [jax.jit(trainer.init)(jax.random.key(0), hp)]
@@ -75,8 +75,7 @@ def test_the_pretrained_part_stays_frozen_after_the_switch(env, method, tiny):
 ])
 def test_every_method_runs_from_the_cli(env, method, extra, tiny, tmp_path):
     out = tmp_path / method
-    sets = [f"--set={k}={json.dumps(v)}" for k, v in tiny.items()]
-    assert train.main(["--env", env, "--method", method, "--out", str(out), "--no-progress", *extra, *sets]) == 0
+    assert train.main(["--env", env, "--method", method, "--out", str(out), "--no-progress", *extra, *sets(tiny)]) == 0
     rows = list(csv.DictReader(open(out / "metrics.csv")))
     fracs = sorted({float(r["pretrain_frac"]) for r in rows}) if extra else []
     assert len(rows) == 2 * max(len(fracs), 1)  # two evaluations per agent

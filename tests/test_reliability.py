@@ -16,16 +16,19 @@ import numpy as np
 import pytest
 from jax.experimental.compilation_cache import compilation_cache
 
-from psrl_jax import checkpoint, runner, train
+from conftest import TINY_DDQN, TINY_DDQN_LONG, TINY_PPO, sets, train_agents
+
+from psrl_jax import checkpoint, cli, memory, outputs, programs, run_folder, runner, train
+from psrl_jax.agents import agent_grid
+from psrl_jax.compilation_cache import keep_compiled
 from psrl_jax.config import make_config
+from psrl_jax.errors import MemoryTooSmall
+from psrl_jax.observers import Observer
+from psrl_jax.run_folder import RunFolder
+from psrl_jax.trainers import make_trainer
 
-TINY = {"image_size": 16, "frame_stack": 2, "conv": [[8, 4, 2]], "hidden": 16, "num_envs": 2, "eval_envs": 2,
-        "buffer_size": 64, "batch_size": 8, "learning_starts": 16, "target_every": 8, "eps_decay_steps": 64}
+TINY = {**TINY_DDQN, "total_steps": 96}
 ROOT = Path(__file__).resolve().parent.parent
-
-
-def _sets(values):
-    return [f"--set={k}={json.dumps(v)}" for k, v in values.items()]
 
 
 def _final_metrics(out: Path, evals: int):
@@ -34,8 +37,7 @@ def _final_metrics(out: Path, evals: int):
 
 
 def test_a_run_killed_half_way_and_resumed_ends_with_the_uninterrupted_metrics(tmp_path):
-    values = {**TINY, "total_steps": 2000, "num_evals": 8, "checkpoint_every": 1}
-    args = ["--env", "cartpole", "--seeds", "2", "--no-progress", *_sets(values)]
+    args = ["--env", "cartpole", "--seeds", "2", "--no-progress", *sets(TINY_DDQN_LONG)]
     interrupted = tmp_path / "interrupted"
     env = {**os.environ, "PYTHONPATH": str(ROOT), "XLA_PYTHON_CLIENT_PREALLOCATE": "false"}
     child = subprocess.Popen([sys.executable, "-m", "psrl_jax.train", *args, "--out", str(interrupted)],
@@ -63,8 +65,8 @@ def test_a_run_killed_half_way_and_resumed_ends_with_the_uninterrupted_metrics(t
     assert (interrupted / "metrics.csv").read_text() == (uninterrupted / "metrics.csv").read_text()
     header, *rows = (uninterrupted / "metrics.csv").read_text().splitlines()  # agent, seed, k, beta, eval, ...
     assert so_far == [header, *(r for r in rows if int(r.split(",")[4]) < done)]  # each agent's first evaluations
-    config, agents, chunk = train.load_run(interrupted)
-    assert runner.execute(config, agents, interrupted, None, chunk)["compile_s"] == 0  # finished: nothing compiled
+    config, agents, chunk = RunFolder(interrupted).load_spec()
+    assert runner.run_agents(config, agents, interrupted, chunk=chunk).compile_s == 0  # finished: nothing compiled
     summary = json.loads((interrupted / "summary.json").read_text())
     assert train.main(["--resume", str(interrupted), "--no-progress"]) == 0
     assert json.loads((interrupted / "summary.json").read_text()) == summary  # the timing of the run is kept
@@ -73,34 +75,43 @@ def test_a_run_killed_half_way_and_resumed_ends_with_the_uninterrupted_metrics(t
 
 
 def test_a_ctrl_c_that_aborts_ends_in_one_line_that_says_what_is_kept(tmp_path, monkeypatch, capsys):
-    """A KeyboardInterrupt (a Ctrl-C while compiling, or a second while training) out of execute: exit
+    """A KeyboardInterrupt (a Ctrl-C while compiling, or a second while training) out of the run: exit
     130 and one line, which names --resume where a checkpoint was written, and no traceback."""
     def aborted(*_, **__):
         raise KeyboardInterrupt
 
-    monkeypatch.setattr(train, "execute", aborted)
+    monkeypatch.setattr(runner, "run_agents", aborted)
     config = make_config("cartpole", overrides=TINY)
-    assert train.execute_for_cli(config, [], tmp_path, False, None, "psrl_jax.train") == (None, 130)
+    assert cli.run_for_shell(config, [], RunFolder(tmp_path), False, None, "psrl_jax.train") == (None, 130)
     assert capsys.readouterr().err == "\naborted by Ctrl-C before the run's first checkpoint\n"
     (tmp_path / "checkpoint" / "group-000").mkdir(parents=True)
     (tmp_path / "checkpoint" / "group-000" / "progress.json").write_text("{}")
-    assert train.execute_for_cli(config, [], tmp_path, False, None, "psrl_jax.sweep") == (None, 130)
+    assert cli.run_for_shell(config, [], RunFolder(tmp_path), False, None, "psrl_jax.sweep") == (None, 130)
     assert capsys.readouterr().err == (f"\naborted by Ctrl-C; the last checkpoint is kept: python -m psrl_jax.sweep "
                                        f"--resume {tmp_path} continues from it\n")
 
 
 def test_same_config_and_seed_give_bit_identical_metrics():
-    """And so with XLA's deterministic GPU kernels asked for: the option compiles, and on the CPU,
-    whose kernels are deterministic already, changes nothing (what it does on a GPU is measured on
-    one: BENCHMARKS.md)."""
-    config = make_config("pendulum", overrides={**TINY, "total_steps": 64, "rollout_len": 8, "minibatches": 2,
-                                                "num_evals": 2})
-    a = train.run(config, seeds=2, progress=False)["metrics"]
-    b = train.run(config, seeds=2, progress=False)["metrics"]
-    c = train.run(config.replace(deterministic=True), seeds=2, progress=False)["metrics"]
+    config = make_config("pendulum", overrides=TINY_PPO)
+    a, b = train_agents(config, seeds=2).metrics, train_agents(config, seeds=2).metrics
     for name in a:
         np.testing.assert_array_equal(a[name], b[name], err_msg=name)
-        np.testing.assert_array_equal(a[name], c[name], err_msg=name)
+
+
+def test_deterministic_reaches_every_compile_of_a_run(monkeypatch):
+    """What the key does to a GPU's kernels is measured on one (docs/performance.md); here, that each
+    program of a run is compiled with XLA's option, and none without the key."""
+    seen = []
+    compile_ = jax.stages.Lowered.compile
+    monkeypatch.setattr(jax.stages.Lowered, "compile", lambda self, options=None: seen.append(options) or
+                        compile_(self, options))
+    config = make_config("pendulum", overrides=TINY_PPO)
+    trainer = make_trainer(config)
+    programs.compile_programs(config.replace(deterministic=True), trainer, 1)
+    assert seen == [{"xla_gpu_deterministic_ops": True}] * 4  # fresh, prefill, run, the finiteness check
+    seen.clear()
+    programs.compile_programs(config, trainer, 1)
+    assert seen == [None] * 4
 
 
 def test_a_checkpoint_that_cannot_be_written_raises_write_failed_and_leaves_nothing(tmp_path):
@@ -118,12 +129,11 @@ def test_a_checkpoint_that_cannot_be_written_raises_write_failed_and_leaves_noth
 
 
 def test_a_failed_checkpoint_stops_the_run_with_one_line(tmp_path, capsys, monkeypatch):
-    def full_disk(folder, *_):
-        raise checkpoint.WriteFailed(f"could not write the checkpoint {folder}/evals-0001: No space left on device")
+    def full_disk(group, *_):
+        raise checkpoint.WriteFailed(f"could not write the checkpoint {group.path}/evals-0001: No space left on device")
 
-    monkeypatch.setattr(checkpoint, "save_progress", full_disk)
-    values = {**TINY, "total_steps": 96, "num_evals": 2}
-    code = train.main(["--env", "cartpole", "--no-progress", "--out", str(tmp_path / "r"), *_sets(values)])
+    monkeypatch.setattr(run_folder.GroupCheckpoint, "save", full_disk)
+    code = train.main(["--env", "cartpole", "--no-progress", "--out", str(tmp_path / "r"), *sets(TINY)])
     err = capsys.readouterr().err
     assert code == 3 and "error: could not write the checkpoint" in err and "No space left on device" in err
     assert "no checkpoint of this group was written; free up to" in err and "or write elsewhere with --out" in err
@@ -133,10 +143,9 @@ def test_metrics_that_cannot_be_written_stop_the_run_keeping_the_checkpoint(tmp_
     def full_disk(*_):
         raise OSError(28, "No space left on device")
 
-    monkeypatch.setattr(train, "write_metrics", full_disk)
-    values = {**TINY, "total_steps": 96, "num_evals": 2}
+    monkeypatch.setattr(outputs, "write_metrics", full_disk)
     out = tmp_path / "r"
-    code = train.main(["--env", "cartpole", "--no-progress", "--out", str(out), *_sets(values)])
+    code = train.main(["--env", "cartpole", "--no-progress", "--out", str(out), *sets(TINY)])
     err = capsys.readouterr().err
     assert code == 3 and err == (f"\nerror: could not write the metrics so far ([Errno 28] No space left on device); "
                                  f"the checkpoint is in {out / 'checkpoint' / 'group-000'}, and --resume {out} "
@@ -144,41 +153,35 @@ def test_metrics_that_cannot_be_written_stop_the_run_keeping_the_checkpoint(tmp_
     assert (out / "checkpoint" / "group-000" / "progress.json").is_file()
 
 
-def test_chunks_equal_the_chunks_run_by_hand(monkeypatch, tmp_path):
-    config = make_config("cartpole", overrides={**TINY, "total_steps": 96, "num_evals": 2})
-    agents = train.agent_grid(config, {"k": [0, 1], "beta": [1.0]}, seeds=1)
-    buffers_alive = []  # replay frame buffers alive as each group is about to be made
-    like = runner._like
+def test_chunks_equal_the_chunks_run_by_hand(tmp_path):
+    config = make_config("cartpole", overrides=TINY)
+    agents = agent_grid(config, {"k": [0, 1], "beta": [1.0]}, seeds=1)
+    frames = (1, config.buffer_size // config.num_envs, config.num_envs, 16, 16)  # a group's replay frames
 
-    def counting_like(tree, mesh):
-        shape = (1, config.buffer_size // config.num_envs, config.num_envs, 16, 16)
-        buffers_alive.append(sum(x.shape == shape and x.dtype == np.uint8 for x in jax.live_arrays()))
-        return like(tree, mesh)
+    class Recorder(Observer):  # told of each group, of each evaluation's metrics and of each checkpoint
+        calls, saved, buffers_alive = [], [], []
 
-    class Recorder:  # the progress protocol: told of each group and of each evaluation's metrics
-        calls = []
-
-        def start(self, group, evals_done):
+        def on_group_start(self, group, agents, evals_done):
             self.calls.append(("start", group, evals_done))
+            self.buffers_alive.append(sum(x.shape == frames and x.dtype == np.uint8 for x in jax.live_arrays()))
 
-        def update(self, metrics):
-            self.calls.append(("update", metrics["return"].shape, *metrics["return"][:, -1].tolist()))
+        def on_eval(self, group, evals_done, metrics):
+            self.calls.append(("eval", group, evals_done, metrics["return"].shape, *metrics["return"][:, -1].tolist()))
 
-    saved = []  # at each checkpoint (one per group here, at its end): the returns so far of each group begun
-    monkeypatch.setattr(runner, "_like", counting_like)
-    chunked = runner.execute(config, agents, tmp_path, progress=Recorder(), chunk=1,
-                             saved=lambda groups: saved.append([g["return"].tolist() for g in groups]))
-    monkeypatch.undo()
-    assert chunked["groups"] == 2
-    returns = chunked["metrics"]["return"]  # [agents, evals]
-    assert saved == [[returns[:1].tolist()], [returns[:1].tolist(), returns[1:].tolist()]]
-    assert Recorder.calls == [("start", 0, 0), ("update", (1, 1), returns[0, 0]), ("update", (1, 1), returns[0, 1]),
-                              ("start", 1, 0), ("update", (1, 1), returns[1, 0]), ("update", (1, 1), returns[1, 1])]
-    assert buffers_alive == [0, 0]  # the first group's buffers are freed before the second's exist
+        def on_checkpoint(self, group, evals_done, metrics):  # one per group here, at its end
+            self.saved.append([g["return"].tolist() for g in metrics])
+
+    chunked = runner.run_agents(config, agents, tmp_path, Recorder(), chunk=1)
+    assert chunked.groups == 2
+    returns = chunked.metrics["return"]  # [agents, evals]
+    assert Recorder.saved == [[returns[:1].tolist()], [returns[:1].tolist(), returns[1:].tolist()]]
+    assert Recorder.calls == [("start", 0, 0), ("eval", 0, 1, (1, 1), returns[0, 0]), ("eval", 0, 2, (1, 1), returns[0, 1]),
+                              ("start", 1, 0), ("eval", 1, 1, (1, 1), returns[1, 0]), ("eval", 1, 2, (1, 1), returns[1, 1])]
+    assert Recorder.buffers_alive == [1, 1]  # the first group's buffers are freed before the second's are made
     for i, agent in enumerate(agents):
-        alone = runner.execute(config, [agent], chunk=1)["metrics"]
+        alone = runner.run_agents(config, [agent], chunk=1).metrics
         for name, value in alone.items():
-            np.testing.assert_array_equal(chunked["metrics"][name][i], value[0], err_msg=name)
+            np.testing.assert_array_equal(chunked.metrics[name][i], value[0], err_msg=name)
 
 
 def test_the_curves_of_an_unfinished_run_draw_the_groups_with_the_most_evaluations(tmp_path, monkeypatch):
@@ -188,27 +191,27 @@ def test_the_curves_of_an_unfinished_run_draw_the_groups_with_the_most_evaluatio
     first = {"env_steps": steps, "return": np.array([[1., 2, 3, 4], [5, 6, 7, 8]]), "state_mse": np.ones((2, 4))}
     second = {"env_steps": steps[:1, :2], "return": np.array([[9., 10]]), "state_mse": np.ones((1, 2))}
     drawn = {}
-    monkeypatch.setattr(train.plots, "learning_curves",
+    monkeypatch.setattr(outputs.plots, "learning_curves",
                         lambda curves, path, title: drawn.update(curves) or Path(path).write_bytes(b"png"))
     config = make_config("cartpole", overrides={"num_evals": 4})
-    train.write_curves(tmp_path, config, agents, [first, second])
+    outputs.write_curves(RunFolder(tmp_path), config, agents, [first, second])
     assert list(drawn) == ["K=0"] and (tmp_path / "curves.png").read_bytes() == b"png"  # the second joins when done
     np.testing.assert_array_equal(drawn["K=0"]["env_steps"], [10, 20, 30, 40])
     np.testing.assert_array_equal(drawn["K=0"]["return"], [[1, 2, 3, 4], [5, 6, 7, 8]])
     drawn.clear()
-    train.write_curves(tmp_path, config, agents, [{k: v[:, :3] for k, v in first.items()}])  # the second not begun
+    outputs.write_curves(RunFolder(tmp_path), config, agents, [{k: v[:, :3] for k, v in first.items()}])  # the second not begun
     assert list(drawn) == ["K=0"]
     np.testing.assert_array_equal(drawn["K=0"]["return"], [[1, 2, 3], [5, 6, 7]])
     drawn.clear()
     second = {"env_steps": steps[:1], "return": np.array([[9., 10, 11, 12]]), "state_mse": np.ones((1, 4))}
-    train.write_curves(tmp_path, config, agents, [first, second])  # both done
+    outputs.write_curves(RunFolder(tmp_path), config, agents, [first, second])  # both done
     assert list(drawn) == ["K=0", "K=2"]
     np.testing.assert_array_equal(drawn["K=2"]["return"], [[9, 10, 11, 12]])
 
 
 def test_a_non_finite_loss_stops_the_run_naming_the_agent(tmp_path, capsys):
-    values = {**TINY, "total_steps": 96, "num_evals": 2, "reward_scale": 1e38, "lr": 1.0}
-    code = train.main(["--env", "cartpole", "--seed", "5", "--no-progress", "--out", str(tmp_path / "r"), *_sets(values)])
+    values = {**TINY, "reward_scale": 1e38, "lr": 1.0}
+    code = train.main(["--env", "cartpole", "--seed", "5", "--no-progress", "--out", str(tmp_path / "r"), *sets(values)])
     err = capsys.readouterr().err
     assert code == 3 and "non-finite loss or parameters for agent seed 5, k=0, beta=1" in err
     assert "evaluation segment 0" in err
@@ -221,43 +224,43 @@ OOM = ("NOT_FOUND: All configs failed during profiling or were excluded from sel
 
 
 def test_groups_that_xla_finds_too_big_are_halved_until_they_fit(tmp_path, monkeypatch, capsys):
-    config = make_config("cartpole", overrides={**TINY, "total_steps": 96, "num_evals": 1})
-    agents = train.agent_grid(config, {"k": [0, 1]}, seeds=2)
-    real = runner._execute_groups
+    config = make_config("cartpole", overrides={**TINY, "num_evals": 1})
+    agents = agent_grid(config, {"k": [0, 1]}, seeds=2)
+    real = runner._GroupRun.all
     tried = []
 
-    def device_fits_one(config, trainer, agents, size, *rest):  # as if XLA needed more than the estimate
-        tried.append(size)
-        if size > 1:
+    def device_fits_one(self, agents):  # as if XLA needed more than the estimate
+        tried.append(self.size)
+        if self.size > 1:
             raise jax.errors.JaxRuntimeError(OOM)
-        return real(config, trainer, agents, size, *rest)
+        return real(self, agents)
 
-    monkeypatch.setattr(runner, "_execute_groups", device_fits_one)
-    result = runner.execute(config, agents, tmp_path / "r")
-    assert tried == [4, 2, 1] and result["groups"] == 4 and result["chunk"] == 1
-    assert result["metrics"]["return"].shape == (4, 1)
+    monkeypatch.setattr(runner._GroupRun, "all", device_fits_one)
+    result = runner.run_agents(config, agents, tmp_path / "r")
+    assert tried == [4, 2, 1] and result.groups == 4 and result.group_size == 1
+    assert result.metrics["return"].shape == (4, 1)
     assert json.loads((tmp_path / "r" / "checkpoint" / "plan.json").read_text()) == {"agents_per_group": 1}
     assert "groups of 4 agents do not fit in the device's memory; trying groups of 2" in capsys.readouterr().err
     # a --chunk the user gave is not changed: a one-line refusal with XLA's reason
-    with pytest.raises(runner.MemoryTooSmall, match=r"groups of 2 agents do not fit .*RESOURCE_EXHAUSTED: Out of "
-                                                    r"memory .*; give a smaller --chunk"):
-        runner.execute(config, agents, chunk=2)
+    with pytest.raises(MemoryTooSmall, match=r"groups of 2 agents do not fit .*RESOURCE_EXHAUSTED: Out of "
+                                             r"memory .*; give a smaller --chunk"):
+        runner.run_agents(config, agents, chunk=2)
 
 
 def test_memory_plan_chunks_and_refuses_what_cannot_fit(monkeypatch):
     config = make_config("cartpole", overrides={**TINY, "buffer_size": 4000, "total_steps": 8000, "keep_terminal": 1000})
-    trainer = runner.TRAINERS["ddqn"].make_train(config)
-    per_agent = runner.agent_bytes(config, trainer)
+    trainer = make_trainer(config)
+    per_agent = memory.agent_bytes(config, trainer)
     # the replay buffer keeps one uint8 frame per transition, and its kept terminal ones whole (frame_stack 2)
     frames = 4000 * 16 * 16 + 1000 * 2 * 16 * 16
     assert frames <= per_agent <= 1.5 * frames
-    monkeypatch.setattr(runner, "device_memory_bytes", lambda: int(10.5 * per_agent / runner.MEMORY_FRACTION))
-    assert runner.plan_chunks(config, trainer, 32, None) == 10
-    assert runner.plan_chunks(config, trainer, 4, None) == 4
-    assert runner.plan_chunks(config, trainer, 32, 3) == 3
-    monkeypatch.setattr(runner, "device_memory_bytes", lambda: per_agent)
-    with pytest.raises(runner.MemoryTooSmall, match=r"one agent needs about .* GiB .*lower buffer_size"):
-        runner.plan_chunks(config, trainer, 2, None)
+    monkeypatch.setattr(memory, "device_memory_bytes", lambda: int(10.5 * per_agent / memory.MEMORY_FRACTION))
+    assert memory.plan_group_size(config, trainer, 32, None) == 10
+    assert memory.plan_group_size(config, trainer, 4, None) == 4
+    assert memory.plan_group_size(config, trainer, 32, 3) == 3
+    monkeypatch.setattr(memory, "device_memory_bytes", lambda: per_agent)
+    with pytest.raises(MemoryTooSmall, match=r"one agent needs about .* GiB .*lower buffer_size"):
+        memory.plan_group_size(config, trainer, 2, None)
 
 
 def test_a_checkpoint_of_another_tree_is_refused_naming_what_differs(tmp_path):
@@ -271,8 +274,8 @@ def test_a_checkpoint_of_another_tree_is_refused_naming_what_differs(tmp_path):
 def test_keep_compiled_loads_a_program_compiled_before_and_leaves_a_chosen_cache_alone(tmp_path):
     """The reproduction's cache: a program compiled inside keep_compiled is written to its folder,
     and compiled again (JAX's in-memory caches cleared, as in a new process) is loaded from there.
-    The session's own cache (conftest.py, as a user's JAX_COMPILATION_CACHE_DIR) wins."""
-    session = jax.config.jax_compilation_cache_dir
+    The suite's own cache (conftest.py, as a user's JAX_COMPILATION_CACHE_DIR) wins."""
+    chosen = jax.config.jax_compilation_cache_dir
     hits = []
     jax.monitoring.register_event_listener(
         lambda event, **_: hits.append(event) if event == "/jax/compilation_cache/cache_hits" else None)
@@ -280,13 +283,13 @@ def test_keep_compiled_loads_a_program_compiled_before_and_leaves_a_chosen_cache
     def program(x):
         return jnp.cos(x) * 7.25 + jnp.arange(13.0)
 
-    with runner.keep_compiled(tmp_path / "kept"):  # a cache is chosen: nothing changes
-        assert jax.config.jax_compilation_cache_dir == session
+    with keep_compiled(tmp_path / "kept"):  # a cache is chosen: nothing changes
+        assert jax.config.jax_compilation_cache_dir == chosen
     assert not (tmp_path / "kept").exists()
     jax.config.update("jax_compilation_cache_dir", None)  # as a user who chose none
     compilation_cache.reset_cache()
     try:
-        with runner.keep_compiled(tmp_path / "kept"):
+        with keep_compiled(tmp_path / "kept"):
             jax.jit(program).lower(1.0).compile()
             written = list((tmp_path / "kept").glob("jit_program-*"))
             assert len(written) == 1 and not hits
@@ -295,5 +298,5 @@ def test_keep_compiled_loads_a_program_compiled_before_and_leaves_a_chosen_cache
             assert len(hits) == 1
         assert jax.config.jax_compilation_cache_dir is None
     finally:
-        jax.config.update("jax_compilation_cache_dir", session)
+        jax.config.update("jax_compilation_cache_dir", chosen)
         compilation_cache.reset_cache()

@@ -18,13 +18,17 @@ import jax
 import numpy as np
 import pytest
 
-from psrl_jax import checkpoint, paper, probe, reproduce, runner, train
-from psrl_jax.config import DEFAULT_ALGO, make_config
+from conftest import TINY_DDQN, sets
 
-TINY_DDQN = {"image_size": 16, "frame_stack": 2, "conv": [[8, 4, 2]], "hidden": 16, "num_envs": 2, "num_evals": 2,
-             "eval_envs": 2, "total_steps": 160, "buffer_size": 64, "batch_size": 8, "learning_starts": 16,
-             "target_every": 8, "eps_decay_steps": 64, "beta": 1.0}  # beta pinned: the psrl cell's rows name it
-SETS = [f"--set={k}={json.dumps(v)}" for k, v in TINY_DDQN.items()]
+from psrl_jax import checkpoint, experiment, report, reproduce, runner, state_probe
+from psrl_jax.agents import agent_hparams
+from psrl_jax.config import DEFAULT_ALGO, make_config
+from psrl_jax.report.claims import Claim, paper_claims
+from psrl_jax.report.markdown import report as report_markdown
+from psrl_jax.report.verdicts import verdict
+from psrl_jax.run_folder import RunFolder
+
+SETS = sets({**TINY_DDQN, "beta": 1.0})  # beta pinned: the psrl cell's rows name it
 CELLS = ["true-state", "e2e", "psrl", "adqn", "repr-first", "policy-first"]
 
 
@@ -90,9 +94,9 @@ def test_every_output_is_written(grid):
     assert "## PSRL-0's g per dimension of s" in table1_md and "| CartPole | theta_dot | 2 |" in table1_md
     report = (out / "report.md").read_text()
     assert [h for h in re.findall(r"^## (.+?)(?: \(|$)", report, re.M)] == \
-        ["Summary"] + [paper.TITLES[e] for e in paper.ENVS] + ["Table 1", "Timing"]
+        ["Summary"] + [experiment.TITLES[e] for e in experiment.ENVS] + ["Table 1", "Timing"]
     verdicts = re.findall(r"\| (agrees|does not agree|no signal|not run) \|$", report, re.M)
-    claims = [c for env in paper.ENVS for part in paper.paper_claims(env, DEFAULT_ALGO[env]).values()
+    claims = [c for env in experiment.ENVS for part in paper_claims(env, DEFAULT_ALGO[env]).values()
               for c in part]
     assert len(verdicts) == len(claims)  # every claim of every env has its verdict
     acrobot = report.split("## Acrobot")[1].split("## CartPole")[0]
@@ -117,8 +121,8 @@ def test_a_rerun_skips_finished_cells(grid, monkeypatch):
     def refuse(*_, **__):
         raise AssertionError("a finished cell was trained or probed again")
 
-    monkeypatch.setattr(train, "execute", refuse)
-    monkeypatch.setattr(probe, "probe_run", refuse)
+    monkeypatch.setattr(runner, "run_agents", refuse)
+    monkeypatch.setattr(state_probe, "probe_agents", refuse)
     (out / "report.md").unlink()
     code, printed = _main(args)
     assert code == 0 and printed.count("finished earlier: skipped") == 6
@@ -150,7 +154,7 @@ def test_cells_picks_the_cells_to_run(grid, monkeypatch):
     def refuse(*_, **__):
         raise AssertionError("a cell that was not picked was trained")
 
-    monkeypatch.setattr(train, "execute", refuse)
+    monkeypatch.setattr(runner, "run_agents", refuse)
     try:
         code, printed = _main([*args, "--cells", "psrl,e2e"])
     finally:
@@ -199,13 +203,13 @@ def test_the_probe_rollout_sees_the_final_evaluation(grid):
     keys = jax.random.wrap_key_data(ts["eval_key"][np.array(agents)])
     keys = jax.vmap(lambda key: jax.random.fold_in(key, config.num_evals - 1))(keys)
     spec = json.loads((folder / "run.json").read_text())["agents"]
-    hparams = jax.tree.map(lambda *x: np.stack(x), *[runner.agent_hparams(config, spec[i]) for i in agents])
-    collect = jax.jit(jax.vmap(probe.make_collect(config, config.eval_envs)))
-    data = collect(probe.restore_params(folder, agents), hparams, keys)
+    hparams = jax.tree.map(lambda *x: np.stack(x), *[agent_hparams(config, spec[i]) for i in agents])
+    collect = jax.jit(jax.vmap(state_probe.make_collect(config, config.eval_envs)))
+    data = collect(RunFolder(folder).load_part(agents), hparams, keys)
     final = {int(r["agent"]): float(r["state_mse"]) for r in csv.DictReader(open(folder / "metrics.csv"))
              if r["eval"] == str(config.num_evals - 1)}
     for j, i in enumerate(agents):
-        assert probe.raw_mse(*probe.pairs(data, j)) == pytest.approx(final[i], rel=1e-4)
+        assert state_probe.raw_mse(*state_probe.pairs(data, j)) == pytest.approx(final[i], rel=1e-4)
 
 
 def test_the_linear_probe_against_a_hand_fit():
@@ -213,20 +217,20 @@ def test_the_linear_probe_against_a_hand_fit():
     g = rng.normal(size=(300, 3)) * [1.0, 30.0, 1e-3]  # scales an embedding may have
     a, b = rng.normal(size=(3, 4)), rng.normal(size=4)
     affine = g @ a + b
-    assert probe.linear_probe(g[:200], affine[:200], g[200:], affine[200:]) < 1e-18
+    assert state_probe.linear_probe(g[:200], affine[:200], g[200:], affine[200:]) < 1e-18
     s = np.sin(3 * g[:, :1] / g[:, :1].std()) + affine + 0.1 * rng.normal(size=(300, 4))
     x = np.column_stack([np.ones(200), g[:200]])  # by hand: the bias first
     w, residuals, *_ = np.linalg.lstsq(x, s[:200], rcond=None)
     held_out = np.mean((np.column_stack([np.ones(100), g[200:]]) @ w - s[200:]) ** 2)
-    assert probe.linear_probe(g[:200], s[:200], g[200:], s[200:]) == pytest.approx(held_out, rel=1e-9)
-    assert probe.linear_probe(g[:200], s[:200], g[:200], s[:200]) == pytest.approx(residuals.sum() / s[:200].size)
+    assert state_probe.linear_probe(g[:200], s[:200], g[200:], s[200:]) == pytest.approx(held_out, rel=1e-9)
+    assert state_probe.linear_probe(g[:200], s[:200], g[:200], s[:200]) == pytest.approx(residuals.sum() / s[:200].size)
     assert held_out > 0.01  # the sine is not affine: a real residual
 
 
 def test_the_scores_per_dimension_against_a_hand_computation():
     s = np.array([[0.0, 0.0, 1.0], [1.0, 2.0, 1.0], [2.0, 4.0, 1.0]])
     g = np.array([[1.0, 4.0, 0.0], [2.0, 2.0, 2.0], [3.0, 0.0, 1.0]])  # s + 1; s reversed; s_2 constant
-    d = probe.dimension_scores(g, s)
+    d = state_probe.dimension_scores(g, s)
     # by hand: var(s_0) = (1 + 0 + 1) / 3, var(s_1) = (4 + 0 + 4) / 3; MSE (1 + 1 + 1) / 3, (16 + 0 + 16) / 3, 2 / 3
     np.testing.assert_allclose(d["mse"], [1.0, 32 / 3, 2 / 3])
     np.testing.assert_allclose(d["var"], [2 / 3, 8 / 3, 0.0])
@@ -239,16 +243,16 @@ def test_verdicts_follow_the_numbers():
     def curves(**returns):
         return {"curves": {m: {"return": np.array(r, float)} for m, r in returns.items()}, "probe": None}
 
-    claim = paper.Claim("x", [("better", "PSRL-0", "E2E")])
-    assert paper.verdict(claim, curves(**{"PSRL-0": [[5, 9], [6, 10]], "E2E": [[1, 2], [2, 3]]}))[0] == "agrees"
-    assert paper.verdict(claim, curves(**{"PSRL-0": [[5, 9], [1, 2]], "E2E": [[1, 2], [5, 9]]}))[0] == \
+    claim = Claim("x", [("better", "PSRL-0", "E2E")])
+    assert verdict(claim, curves(**{"PSRL-0": [[5, 9], [6, 10]], "E2E": [[1, 2], [2, 3]]}))[0] == "agrees"
+    assert verdict(claim, curves(**{"PSRL-0": [[5, 9], [1, 2]], "E2E": [[1, 2], [5, 9]]}))[0] == \
         "does not agree"  # within two standard errors
-    assert paper.verdict(claim, curves(**{"PSRL-0": [[5, 9]]})) == ("not run", "no run of E2E")
-    either = paper.Claim("x", [("better", "E2E", "PSRL-0"), ("comparable", "E2E", "PSRL-0")], any_of=True)
-    assert paper.verdict(either, curves(**{"PSRL-0": [[5, 9], [1, 2]], "E2E": [[1, 2], [5, 9]]}))[0] == "agrees"
-    comparable = paper.Claim("x", [("comparable", "E2E", "true-state")])
+    assert verdict(claim, curves(**{"PSRL-0": [[5, 9]]})) == ("not run", "no run of E2E")
+    either = Claim("x", [("better", "E2E", "PSRL-0"), ("comparable", "E2E", "PSRL-0")], any_of=True)
+    assert verdict(either, curves(**{"PSRL-0": [[5, 9], [1, 2]], "E2E": [[1, 2], [5, 9]]}))[0] == "agrees"
+    comparable = Claim("x", [("comparable", "E2E", "true-state")])
     flat = curves(**{"E2E": [[-200, -200], [-200, -200]], "true-state": [[-200, -200], [-200, -200]]})
-    assert paper.verdict(comparable, flat) == ("no signal", "AUC E2E -200 +- 0 vs true-state -200 +- 0: "
+    assert verdict(comparable, flat) == ("no signal", "AUC E2E -200 +- 0 vs true-state -200 +- 0: "
                                                                 "every evaluation -200")  # neither learned
 
 
@@ -258,21 +262,21 @@ def test_table1_verdicts_follow_the_numbers():
             [{"k": 0, "beta": 0.0, "raw_mse": 1e3, "probe_mse": m} for m in e2e_probe]
         return {"curves": {}, "probe": rows}
 
-    at_most = paper.Claim("x", [("at_most", "psrl0", 0.2)])
-    assert paper.verdict(at_most, probed([0.1, 0.2], [1, 1]))[0] == "agrees"  # mean 0.15
-    assert paper.verdict(at_most, probed([0.2, 0.3], [1, 1]))[0] == "does not agree"
-    tenfold = paper.Claim("x", [("tenfold_lower_mse", "psrl0", "e2e_probe")])
-    assert paper.verdict(tenfold, probed([0.01, 0.02], [1.0, 1.1]))[0] == "agrees"  # 10 x 0.015 << 1.05
-    assert paper.verdict(tenfold, probed([0.2, 0.3], [1.0, 1.1]))[0] == "does not agree"  # 4.2 x only
-    assert paper.verdict(tenfold, {"curves": {}, "probe": None}) == ("not run", "no Table 1")
+    at_most = Claim("x", [("at_most", "psrl0", 0.2)])
+    assert verdict(at_most, probed([0.1, 0.2], [1, 1]))[0] == "agrees"  # mean 0.15
+    assert verdict(at_most, probed([0.2, 0.3], [1, 1]))[0] == "does not agree"
+    tenfold = Claim("x", [("tenfold_lower_mse", "psrl0", "e2e_probe")])
+    assert verdict(tenfold, probed([0.01, 0.02], [1.0, 1.1]))[0] == "agrees"  # 10 x 0.015 << 1.05
+    assert verdict(tenfold, probed([0.2, 0.3], [1.0, 1.1]))[0] == "does not agree"  # 4.2 x only
+    assert verdict(tenfold, {"curves": {}, "probe": None}) == ("not run", "no Table 1")
 
 
 def test_the_timing_table_lists_envs_in_the_papers_order():
     """Envs run or merged in any order (here the reverse) are timed in the paper's order, with the sum."""
     cell = {"status": "trained", "agents": 2, "compile_s": 1.0, "run_s": 2.0, "wall_s": 3.0}
-    timing = {"envs": {env: {"cells": {"psrl": cell}, "probe_s": 0.5, "wall_s": 3.5} for env in reversed(paper.ENVS)}}
-    text = paper.report({}, [], timing)
-    assert re.findall(r"^\| \*\*(\S+)\*\* \| \*\*all\*\* \|", text, re.M) == list(paper.ENVS)
+    timing = {"envs": {env: {"cells": {"psrl": cell}, "probe_s": 0.5, "wall_s": 3.5} for env in reversed(experiment.ENVS)}}
+    text = report_markdown({}, [], timing)
+    assert re.findall(r"^\| \*\*(\S+)\*\* \| \*\*all\*\* \|", text, re.M) == list(experiment.ENVS)
     assert text.rstrip().endswith("| **all envs** | | | | | | **21.0** |")
 
 
@@ -310,7 +314,7 @@ def test_a_grid_run_in_two_parts_merges_into_the_grid_run_whole(grid, tmp_path, 
         for name in ("metrics.csv", "summary.json", "config.yaml"):
             assert (merged / "cartpole" / cell / name).read_bytes() == (out / "cartpole" / cell / name).read_bytes()
     assert json.loads((merged / "timing.json").read_text()) == json.loads((out / "timing.json").read_text())
-    paper.write_results(out)  # the whole grid's, from its files as they are now
+    report.write_results(out)  # the whole grid's, from its files as they are now
     for name in ("table1.csv", "table1_dims.csv", "report.md"):
         assert (merged / name).read_text() == (out / name).read_text(), name
 

@@ -9,27 +9,27 @@ import sys
 from pathlib import Path
 
 import numpy as np
+from conftest import TINY_DDQN, train_agents
 
-from psrl_jax import train
 from psrl_jax.config import make_config
-from test_train import TINY_DDQN
 
 ROOT = Path(__file__).resolve().parent.parent
 CHILD = """
 import sys, jax, numpy as np
-from psrl_jax import train
+from psrl_jax.agents import agent_grid
 from psrl_jax.config import make_config
+from psrl_jax.runner import run_agents
 assert jax.device_count() == 4, jax.devices()
 config = make_config("cartpole", overrides=eval(sys.argv[2]))
-result = train.run(config, {"k": [0, 2]}, seeds=3, progress=False, chunk=int(sys.argv[3]))
-np.savez(sys.argv[1], groups=result["groups"], chunk=result["chunk"], **result["metrics"])
+result = run_agents(config, agent_grid(config, {"k": [0, 2]}, seeds=3), chunk=int(sys.argv[3]))
+np.savez(sys.argv[1], groups=result.groups, chunk=result.group_size, **result.metrics)
 """
 
 
 def test_sharded_runs_equal_the_unsharded_run(tmp_path):
     config = make_config("cartpole", overrides=TINY_DDQN)
-    reference = train.run(config, {"k": [0, 2]}, seeds=3, progress=False)
-    assert reference["groups"] == 1
+    reference = train_agents(config, {"k": [0, 2]}, seeds=3)
+    assert reference.groups == 1
     env = {**os.environ, "PYTHONPATH": str(ROOT), "JAX_PLATFORMS": "cpu",
            "XLA_FLAGS": os.environ.get("XLA_FLAGS", "") + " --xla_force_host_platform_device_count=4"}
     # chunk 3 is rounded up to 4, one agent per device: two groups, the second half padding.
@@ -39,5 +39,5 @@ def test_sharded_runs_equal_the_unsharded_run(tmp_path):
     assert done.returncode == 0, done.stderr[-3000:]
     with np.load(path) as sharded:
         assert int(sharded["groups"]) == 2 and int(sharded["chunk"]) == 4
-        for name, value in reference["metrics"].items():
+        for name, value in reference.metrics.items():
             np.testing.assert_allclose(sharded[name], value, rtol=1e-5, atol=1e-6, err_msg=name)

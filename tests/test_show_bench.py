@@ -9,7 +9,7 @@ import numpy as np
 from PIL import Image
 
 import envs
-from envs import bench, show
+from envs import bench, pictures, show
 
 
 def test_show_writes_a_contact_sheet_and_a_gif(tmp_path):
@@ -17,20 +17,20 @@ def test_show_writes_a_contact_sheet_and_a_gif(tmp_path):
     assert show.main(["--env", "pendulum", "--out", str(out), "--gif", "--steps", "9", "--scale", "2",
                       "--cols", "4", "--image-size", "16", "--last-action"]) == 0
     sheet = Image.open(out)
-    tile_w, tile_h = 16 * 2 + show.GAP, 16 * 2 + show.LABEL_PX + show.GAP
-    assert sheet.size == (4 * tile_w + show.GAP, 3 * tile_h + show.GAP)  # 10 frames: 3 rows of 4
+    tile_w, tile_h = 16 * 2 + pictures.GAP, 16 * 2 + pictures.LABEL_PX + pictures.GAP
+    assert sheet.size == (4 * tile_w + pictures.GAP, 3 * tile_h + pictures.GAP)  # 10 frames: 3 rows of 4
     # --last-action: the first frame's corner is black (no action yet), the next shows a torque
     # in [-2, 2] as a grey in [13, 242] (0.05 to 0.95), where the plain frame is white.
-    corner = [sheet.getpixel((show.GAP + i * tile_w, show.GAP)) for i in range(2)]
+    corner = [sheet.getpixel((pictures.GAP + i * tile_w, pictures.GAP)) for i in range(2)]
     assert corner[0] == 0 and 13 <= corner[1] <= 242
     gif = Image.open(tmp_path / "pendulum.gif")
-    assert gif.n_frames == 10 and gif.size == (tile_w + show.GAP, tile_h + show.GAP)  # each frame labelled
+    assert gif.n_frames == 10 and gif.size == (tile_w + pictures.GAP, tile_h + pictures.GAP)  # each frame labelled
 
 
 def test_show_all_puts_one_frame_of_each_env_side_by_side(tmp_path):
     out = tmp_path / "envs.png"
     assert show.main(["--env", "all", "--out", str(out), "--scale", "1", "--image-size", "16"]) == 0
-    assert Image.open(out).size[0] == len(envs.names()) * (16 + show.GAP) + show.GAP
+    assert Image.open(out).size[0] == len(envs.names()) * (16 + pictures.GAP) + pictures.GAP
 
 
 def test_bench_checksum_is_the_sum_of_every_observed_pixel():

@@ -12,15 +12,16 @@ import io
 import json
 import re
 
+import jax
+import jax.numpy as jnp
 import numpy as np
 import pytest
+from conftest import TINY_DDQN, TINY_PPO, sets, train_agents
 
-from psrl_jax import sweep, train
+from psrl_jax import grid_search, sweep
 from psrl_jax.config import ConfigError, HParams, make_config
+from psrl_jax.jaxpr_use import used_inputs
 
-TINY_DDQN = {"image_size": 16, "frame_stack": 2, "conv": [[8, 4, 2]], "hidden": 16, "num_envs": 2, "num_evals": 2,
-             "eval_envs": 2, "total_steps": 160, "buffer_size": 64, "batch_size": 8, "learning_starts": 16,
-             "target_every": 8, "eps_decay_steps": 64}
 SWEEPABLE = ", ".join(HParams.__dataclass_fields__)
 
 
@@ -28,11 +29,10 @@ SWEEPABLE = ", ".join(HParams.__dataclass_fields__)
 def swept(tmp_path_factory):
     """2 lr x 2 gamma x seeds 3 and 4: 8 agents, one program. -> (folder, printed output)."""
     out = tmp_path_factory.mktemp("sweep") / "run"
-    sets = [f"--set={k}={json.dumps(v)}" for k, v in TINY_DDQN.items()]
     printed = io.StringIO()
     with contextlib.redirect_stdout(printed):
         code = sweep.main(["--env", "cartpole", "--grid", "lr=3e-4,1e-3", "--grid", "gamma=0.9,0.99", "--seeds", "2",
-                           "--seed", "3", "--out", str(out), "--no-progress", *sets])
+                           "--seed", "3", "--out", str(out), "--no-progress", *sets(TINY_DDQN)])
     assert code == 0
     return out, printed.getvalue()
 
@@ -44,7 +44,7 @@ def _rows(path, **match):
 def test_a_grid_point_equals_a_single_run(swept):
     out, _ = swept
     config = make_config("cartpole", overrides={**TINY_DDQN, "lr": 3e-4, "gamma": 0.9})
-    alone = train.run(config, seeds=1, base_seed=4, progress=False)["metrics"]
+    alone = train_agents(config, seeds=1, base_seed=4).metrics
     rows = _rows(out / "metrics.csv", lr="0.0003", gamma="0.9", seed="4")
     assert [r["eval"] for r in rows] == ["0", "1"]
     for name in ("train_td_loss", "train_state_mse", "return", "state_mse", "env_steps"):
@@ -103,4 +103,36 @@ def test_bad_grids_exit_with_a_one_line_error(args, message, capsys):
 
 def test_the_python_call_refuses_before_compiling():
     with pytest.raises(ConfigError, match=f"cannot sweep 'num_envs'.*sweepable keys: {SWEEPABLE}"):
-        sweep.run("cartpole", {"num_envs": [2, 4]}, seeds=2)
+        grid_search.sweep("cartpole", {"num_envs": [2, 4]}, seeds=2)
+
+
+@pytest.mark.parametrize("env,method,tiny,expected", [
+    # DDQN reads the epsilon schedule and the Huber delta, PPO the entropy bonus and the clip; only
+    # methods with a latent head read k, with a supervised loss beta, two-stage ones pretrain_frac
+    ("cartpole", "psrl", TINY_DDQN, "k beta lr lr_decay gamma huber_delta eps_end eps_decay_steps"),
+    ("cartpole", "e2e", TINY_DDQN, "lr lr_decay gamma huber_delta eps_end eps_decay_steps"),
+    ("pendulum", "psrl", TINY_PPO, "k beta lr lr_decay gamma ent_coef clip"),
+    ("pendulum", "appo", TINY_PPO, "lr lr_decay gamma ent_coef clip"),
+    ("pendulum", "policy-first", TINY_PPO, "k beta lr lr_decay gamma ent_coef clip pretrain_frac"),
+])
+def test_the_effective_keys_are_the_hyperparameters_the_algorithm_reads(env, method, tiny, expected):
+    config = make_config(env, overrides={**tiny, "method": method})
+    assert grid_search.effective_keys(config) == expected.split()
+
+
+def test_used_inputs_sees_through_scan_while_and_cond():
+    """By hand: a feeds the output through a scan's carry; b only a carry that nothing reads; c the
+    while loop's bound; d a cond branch; e nothing."""
+    def f(a, b, c, d, e):
+        def body(carry, _):
+            x, unread = carry
+            return (x + 1.0, unread * b), None
+
+        (x, _), _ = jax.lax.scan(body, (a, jnp.float32(0)), None, length=3)
+        n = jax.lax.while_loop(lambda i: i < c, lambda i: i + 1, 0)
+        y = jax.lax.cond(n > 2, lambda v: v * d, lambda v: v, x)
+        del e
+        return y
+
+    args = (jnp.float32(1), jnp.float32(2), jnp.int32(3), jnp.float32(4), jnp.float32(5))
+    assert used_inputs(jax.make_jaxpr(f)(*args)) == [True, False, True, True, False]

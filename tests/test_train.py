@@ -1,6 +1,6 @@
 """Training end to end on tiny configs: seeds, the vmapped K axis, the CLI and its outputs.
 
-Each `run` compiles one program (about 10-20 s on a CI CPU), so the tests share few.
+Each run compiles one program (about 10-20 s on a CI CPU), so the tests share few.
 """
 
 from __future__ import annotations
@@ -12,50 +12,45 @@ import re
 import jax
 import numpy as np
 import pytest
+from conftest import TINY_DDQN, TINY_PPO, sets, train_agents
 
 from psrl_jax import checkpoint, train
 from psrl_jax.config import make_config
-
-TINY = {"image_size": 16, "frame_stack": 2, "conv": [[8, 4, 2]], "hidden": 16, "num_envs": 2, "num_evals": 2,
-        "eval_envs": 2}
-TINY_DDQN = {**TINY, "total_steps": 160, "buffer_size": 64, "batch_size": 8, "learning_starts": 16,
-             "target_every": 8, "eps_decay_steps": 64}
-TINY_PPO = {**TINY, "total_steps": 64, "rollout_len": 8, "minibatches": 2, "epochs": 2}
 
 
 @pytest.fixture(scope="module")
 def k_grid_run():
     config = make_config("cartpole", overrides=TINY_DDQN)
-    return config, train.run(config, {"k": [0, 2]}, seeds=2, progress=False)
+    return config, train_agents(config, {"k": [0, 2]}, seeds=2)
 
 
 def _agent(result, k, seed):
-    return next(i for i, a in enumerate(result["agents"]) if a["k"] == k and a["seed"] == seed)
+    return next(i for i, a in enumerate(result.agents) if a["k"] == k and a["seed"] == seed)
 
 
 def test_vmapped_seeds_differ(k_grid_run):
     _, result = k_grid_run
-    m = result["metrics"]
+    m = result.metrics
     a, b = _agent(result, 0, 0), _agent(result, 0, 1)
     assert not np.allclose(m["train_td_loss"][a], m["train_td_loss"][b])
-    params = result["state"].params
+    params = result.state.params
     leaf = jax.tree.leaves(params)[0]
     assert not np.allclose(leaf[a], leaf[b])
 
 
 def test_a_vmapped_k_axis_equals_separate_runs(k_grid_run):
     config, grid = k_grid_run
-    alone = train.run(config, {"k": [2]}, seeds=1, progress=False)
+    alone = train_agents(config, {"k": [2]}, seeds=1)
     i = _agent(grid, 2, 0)
     for name in ("train_td_loss", "train_state_mse", "return", "state_mse", "env_steps"):
-        np.testing.assert_allclose(grid["metrics"][name][i], alone["metrics"][name][0], rtol=1e-4, err_msg=name)
+        np.testing.assert_allclose(grid.metrics[name][i], alone.metrics[name][0], rtol=1e-4, err_msg=name)
     # K changes the agent: K = 0 and K = 2 from the same seed learn differently.
-    assert not np.allclose(grid["metrics"]["train_td_loss"][_agent(grid, 0, 0)], grid["metrics"]["train_td_loss"][i])
+    assert not np.allclose(grid.metrics["train_td_loss"][_agent(grid, 0, 0)], grid.metrics["train_td_loss"][i])
 
 
 def test_state_mse_is_measured_in_raw_units(k_grid_run):
     _, result = k_grid_run
-    m = result["metrics"]
+    m = result.metrics
     assert m["state_mse_dims"].shape == (4, 2, 4)
     np.testing.assert_allclose(m["state_mse"], m["state_mse_dims"].mean(-1), rtol=1e-6)
     assert np.all(np.isfinite(m["state_mse"])) and np.all(m["return"] >= 8)  # CartPole lasts >= 8 steps
@@ -63,8 +58,8 @@ def test_state_mse_is_measured_in_raw_units(k_grid_run):
 
 def test_cli_writes_every_output(tmp_path, capsys):
     out = tmp_path / "run"
-    sets = [f"--set={k}={json.dumps(v)}" for k, v in TINY_PPO.items()]
-    assert train.main(["--env", "pendulum", "--seeds", "2", "--beta", "0,1", "--out", str(out), "--no-progress", *sets]) == 0
+    assert train.main(["--env", "pendulum", "--seeds", "2", "--beta", "0,1", "--out", str(out), "--no-progress",
+                       *sets(TINY_PPO)]) == 0
     printed = capsys.readouterr().out
     assert "final return" in printed and "env steps/s" in printed
     config = make_config(config_file=out / "config.yaml")

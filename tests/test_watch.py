@@ -1,8 +1,8 @@
 """Reading a trained run back: psrl_jax.watch (an agent's episode, replayed in Gymnasium's
 CartPole-v1) and psrl_jax.probe's report (how well g reads each dimension of the state).
 
-The pixel run takes the arguments of test_reliability's uninterrupted run, so its programs come
-from the session's compilation cache; the true-state run is a small MLP.
+The pixel run is conftest's TINY_DDQN_LONG, as the resume test's, so where both run in one worker
+its programs come from the compilation cache; the true-state run is a small MLP.
 """
 
 from __future__ import annotations
@@ -16,13 +16,13 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from envs import show
-from psrl_jax import checkpoint, probe, train, watch
+from conftest import TINY_DDQN_LONG, sets
 
-TINY = {"image_size": 16, "frame_stack": 2, "conv": [[8, 4, 2]], "hidden": 16, "num_envs": 2, "eval_envs": 2,
-        "buffer_size": 64, "batch_size": 8, "learning_starts": 16, "target_every": 8, "eps_decay_steps": 64,
-        "total_steps": 2000, "num_evals": 8, "checkpoint_every": 1, "beta": 1.0}  # beta pinned: the labels name it
-SETS = [f"--set={k}={json.dumps(v)}" for k, v in TINY.items()]
+from envs import pictures
+from psrl_jax import checkpoint, probe, train, watch
+from psrl_jax.run_folder import RunFolder
+
+SETS = sets({**TINY_DDQN_LONG, "beta": 1.0})  # beta pinned: the labels name it
 
 
 @pytest.fixture(scope="module")
@@ -65,7 +65,7 @@ def _gif_ms(path) -> int:
 def _label_strip(gif, i) -> np.ndarray:
     """The pixels below frame i's enlarged 16 x 16 frame (scale 4), where its label is."""
     gif.seek(i)
-    return np.asarray(gif.convert("L"))[show.GAP + 16 * 4:]
+    return np.asarray(gif.convert("L"))[pictures.GAP + 16 * 4:]
 
 
 @pytest.mark.parametrize("method", ["psrl", "true-state"])
@@ -123,7 +123,7 @@ def test_a_checkpoint_replaced_while_it_is_read_is_read_again(runs, tmp_path, mo
     run = tmp_path / "training"
     shutil.copytree(runs["psrl"], run, ignore=shutil.ignore_patterns("seen", "watch*"))
     group = run / "checkpoint" / "group-000"
-    expected = probe.restore_params(run, [0, 1])
+    expected = RunFolder(run).load_part([0, 1])
     restore = checkpoint.restore_part
 
     def replaced_meanwhile(path, part):
@@ -134,7 +134,7 @@ def test_a_checkpoint_replaced_while_it_is_read_is_read_again(runs, tmp_path, mo
         return restore(path, part)
 
     monkeypatch.setattr(checkpoint, "restore_part", replaced_meanwhile)
-    got = probe.restore_params(run, [0, 1])
+    got = RunFolder(run).load_part([0, 1])
     for a, b in zip(jax.tree.leaves(expected), jax.tree.leaves(got)):
         np.testing.assert_array_equal(a, b)
 

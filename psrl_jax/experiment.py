@@ -1,0 +1,68 @@
+"""The paper's experiments as data: its envs, and per env the cells (one method each, one compiled
+program vmapped over seeds and its grid) with their K and pretraining fractions.
+
+Per env, six cells, each a training run folder <out>/<env>/<cell>/:
+    true-state, e2e, adqn (DDQN envs) or appo (PPO envs),
+    psrl          K in {0, 1, 2, 4} x beta in {0, config beta}: PSRL-K, and E2E-(K+n) (beta 0),
+    repr-first, policy-first    pretrain_frac in {0.5, 0.25, 0.1}.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+from psrl_jax.config import Config, ConfigError, make_config
+
+ENVS = ("acrobot", "cartpole", "mountaincar", "pendulum", "cartpole-continuous", "reacher")  # Figures 2, 3 order
+TITLES = {"acrobot": "Acrobot", "cartpole": "CartPole", "mountaincar": "Mountain Car", "pendulum": "Pendulum",
+          "cartpole-continuous": "Continuous CartPole", "reacher": "Reacher"}
+CELLS = ("true-state", "e2e", "adqn", "appo", "psrl", "repr-first", "policy-first")  # folder names; tables' order
+KS = (0, 1, 2, 4)
+FRACS = (0.5, 0.25, 0.1)
+PROBE_EPISODES = 32  # episodes per agent to fit the probe on, and as many held out to score it
+PROBE_SEED = 1  # picks the probe's episodes
+SEEDS = 8  # seeds per method and grid point, unless asked otherwise
+# config keys that may differ within an experiment: when a run is saved (runner.run_agents), and
+# whether its kernels sum in a fixed order (programs.compiler_options), never what it computes
+HOW_RUN = ("checkpoint_every", "deterministic")
+
+
+class Cell(NamedTuple):
+    name: str  # the folder under out/<env>/
+    config: Config
+    grid: dict  # traced hyperparameters -> values, vmapped (agents.agent_grid)
+
+
+def cells(env: str, overrides: dict) -> list[Cell]:
+    """The six cells of `env`: configs/<env>.yaml < overrides, one method each. Raises ConfigError."""
+    if "method" in overrides:
+        raise ConfigError("--set method=... does not apply: reproduce runs every method")
+    base = make_config(env, overrides=overrides)
+    if base.beta <= 0:
+        raise ConfigError(f"beta must be > 0 for PSRL-K (beta 0 is E2E-(K+n)); got {base.beta}")
+
+    def config(method):
+        return make_config(env, overrides={**overrides, "method": method})
+
+    asym = "adqn" if base.algo == "ddqn" else "appo"
+    fracs = {"pretrain_frac": list(FRACS)}
+    return [Cell("true-state", config("true-state"), {}), Cell("e2e", config("e2e"), {}),
+            Cell("psrl", config("psrl"), {"k": [k for k in KS if k <= base.k_max], "beta": [0.0, base.beta]}),
+            Cell(asym, config(asym), {}), Cell("repr-first", config("repr-first"), fracs),
+            Cell("policy-first", config("policy-first"), fracs)]
+
+
+def method_label(cell: str, agent: dict) -> str:
+    """The paper's name of a cell's agent: PSRL-K / E2E-(K+n) in the psrl cell (by beta),
+    "repr-first 50%" for the two-stage methods, else E2E, ADQN, APPO, true-state."""
+    if cell == "psrl":
+        k = int(float(agent["k"]))
+        return f"PSRL-{k}" if float(agent["beta"]) > 0 else f"E2E-({k}+n)"
+    if cell in ("repr-first", "policy-first"):
+        return f"{cell} {100 * float(agent['pretrain_frac']):g}%"
+    return {"true-state": "true-state", "e2e": "E2E", "adqn": "ADQN", "appo": "APPO"}[cell]
+
+
+def asym_label(algo: str) -> str:
+    """The paper's name of the asymmetric baseline of `algo`."""
+    return "ADQN" if algo == "ddqn" else "APPO"

@@ -1,0 +1,31 @@
+"""The reproduction's report, made from the cell folders under a results folder (reproduction.py
+writes them): Figures 2-5, Table 1 (CSV and Markdown) and report.md, which sets each of the paper's
+claims beside our numbers with a verdict computed from them.
+
+    read.py      the cells' curves and probe rows          figures.py   Figures 2-5
+    table1.py    Table 1, and g per dimension of s          claims.py    the paper's claims as checks
+    verdicts.py  each check computed from the numbers      markdown.py  report.md
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from psrl_jax.experiment import ENVS
+from psrl_jax.report.figures import write_figures
+from psrl_jax.report.markdown import report
+from psrl_jax.report.read import read_env
+from psrl_jax.report.table1 import table1, table1_dims, write_table1
+from psrl_jax.run_folder import ResultsFolder, write_text
+
+
+def write_results(out: str | Path) -> list[Path]:
+    """Figures, Table 1 and the report from every env folder under `out`. -> the files written."""
+    results = ResultsFolder(out)
+    data = {env: read_env(results, env) for env in ENVS if results.has_env(env)}
+    data = {env: d for env, d in data.items() if d["curves"]}
+    written = write_figures(data, results)
+    table = table1(data)
+    write_table1(table, table1_dims(data), results)
+    write_text(results.report_file, report(data, table, results.load_timing()))
+    return [*written, results.table1_csv, results.table1_dims_csv, results.table1_md, results.report_file]

@@ -1,0 +1,49 @@
+"""A reproduction's cells read back from their files: learning curves by method label, and the
+probe's Table 1 rows."""
+
+from __future__ import annotations
+
+import csv
+from collections import defaultdict
+
+import numpy as np
+
+from psrl_jax.experiment import CELLS, method_label
+from psrl_jax.run_folder import ResultsFolder, RunFolder
+
+
+def read_cell(folder: RunFolder, cell: str) -> dict[str, dict]:
+    """A finished cell's learning curves from its metrics.csv, by method label:
+    label -> {"seeds": [S], "env_steps": f64[E], "return": f64[S, E], "state_mse": f64[S, E]}."""
+    by_agent = defaultdict(list)
+    with open(folder.metrics_file, newline="") as f:
+        for row in csv.DictReader(f):
+            by_agent[int(row["agent"])].append(row)
+    curves = {}
+    for _, rows in sorted(by_agent.items()):
+        rows.sort(key=lambda r: int(r["eval"]))
+        c = curves.setdefault(method_label(cell, rows[0]), {"seeds": [], "return": [], "state_mse": []})
+        c["seeds"].append(int(rows[0]["seed"]))
+        c["env_steps"] = np.array([float(r["env_steps"]) for r in rows])
+        c["return"].append([float(r["return"]) for r in rows])
+        c["state_mse"].append([float(r["state_mse"]) for r in rows])
+    return {name: {**c, "return": np.array(c["return"]), "state_mse": np.array(c["state_mse"])}
+            for name, c in curves.items()}
+
+
+def read_env(results: ResultsFolder, env: str) -> dict:
+    """Everything written for one env: {"env", "algo", "total_steps", "device", "curves": label ->
+    read_cell's curve (finished cells only), "probe": the psrl cell's probe rows or None}."""
+    data = {"env": env, "curves": {}, "probe": None, "algo": None, "total_steps": None, "device": None}
+    for cell in CELLS:
+        folder = results.cell(env, cell)
+        if not folder.is_finished():
+            continue
+        data["curves"].update(read_cell(folder, cell))
+        config = folder.read_config()
+        data["algo"], data["total_steps"] = config["algo"], config["total_steps"]
+        data["device"] = folder.read_summary()["device"]
+    psrl = results.cell(env, "psrl")
+    if psrl.holds_probe():
+        data["probe"] = psrl.read_probe()["agents"]
+    return data

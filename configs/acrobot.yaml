@@ -1,7 +1,4 @@
-# Acrobot-v1 from pixels with DDQN (the paper's algorithm for few discrete actions).
-# From the true state (H200, 8 seeds, RESULTS.md "Seventh session"): this config ends at -80.7 +- 4.5;
-# at 300k env steps and lr 2.5e-4 without decay, -251.6. From pixels PSRL-0 ends at -86.7 +- 4.8 with
-# beta 100 (the grid, H200, REPRODUCTION.md), against -115.9 +- 10.7 with beta 1 (RESULTS.md, ninth session).
+# Acrobot-v1 from pixels with DDQN; the reasons for each value: docs/configs.md#acrobot
 algo: ddqn
 image_size: 64
 frame_stack: 4
@@ -10,14 +7,14 @@ num_envs: 32
 num_evals: 20
 eval_envs: 16
 k_max: 4
-beta: 100.0   # at 1 the TD gradient swamps g: its state MSE rises to 2.7 as the policy learns (0.16 at 100)
+beta: 100.0   # at 1 the RL gradient swamps g
 lr: 1.0e-3
 lr_decay: 1.0   # the rate falls linearly to 0
 gamma: 0.99
 max_grad_norm: 10.0
 conv: [[32, 8, 4], [64, 4, 2], [64, 3, 1]]
 hidden: 256
-cnn_dtype: bfloat16   # as in the CartPole and Pendulum configs, whose runs learned with it
+cnn_dtype: bfloat16   # the CNN on tensor cores
 state_scale: [1.0, 1.0, 1.0, 1.0, 4.0, 8.0]   # cos/sin t1, t2, t1_dot, t2_dot: g predicts s / state_scale
 buffer_size: 50000
 batch_size: 128

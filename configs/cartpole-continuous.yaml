@@ -1,22 +1,21 @@
-# Continuous CartPole from pixels with PPO (the paper's algorithm for continuous actions).
-# A starting point from the Pendulum config, with beta from a CPU run and last_action from the GPU grid.
+# Continuous CartPole from pixels with PPO; the reasons for each value: docs/configs.md#cartpole-continuous
 algo: ppo
 image_size: 64
 frame_stack: 4
-total_steps: 1000000   # the true state is level from 491k (8 CPU seeds); 5 CPU runs of pixel PSRL-0 at 1M and beta 100 (seeds 0 to 2) reached 500 by 541k and ended there (RESULTS.md)
+total_steps: 1000000   # the true state is level from 491k
 num_envs: 64
 num_evals: 20
 eval_envs: 16
 k_max: 4
-beta: 100.0   # one CPU seed at 1M steps: g's MSE 0.150 at beta 1, 0.009 at 100, and 500 reached sooner (RESULTS.md, nineteenth session)
-last_action: true   # the 8-seed grid on an H100 (thirty-eighth session): PSRL-0's g 8 times closer to s (0.00072 against 0.0056) and AUC 433 against 401 (REPRODUCTION.md)
+beta: 100.0   # at 1 g reads the velocities poorly
+last_action: true   # frames fix s_{t-1}; the marker gives the last push
 lr: 3.0e-4
 gamma: 0.99
 max_grad_norm: 0.5
 reward_scale: 1.0
 conv: [[32, 8, 4], [64, 4, 2], [64, 3, 1]]
 hidden: 256
-cnn_dtype: bfloat16   # as in the CartPole and Pendulum configs, whose runs learned with it
+cnn_dtype: bfloat16   # the CNN on tensor cores
 state_scale: [1.0, 1.5, 0.1, 1.5]   # x, x_dot, theta, theta_dot
 rollout_len: 32
 epochs: 4

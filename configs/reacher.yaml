@@ -1,5 +1,4 @@
-# Reacher (MJX) from pixels with PPO (the paper's algorithm for continuous actions).
-# Not yet tuned on the GPU: a starting point from the Pendulum config, with beta from a CPU run.
+# Reacher (MJX) from pixels with PPO; the reasons for each value: docs/configs.md#reacher
 algo: ppo
 image_size: 64
 frame_stack: 4
@@ -8,14 +7,14 @@ num_envs: 64
 num_evals: 20
 eval_envs: 16
 k_max: 4
-beta: 100.0   # one CPU seed (seed 1): g's MSE 0.32 at beta 1, 0.027 at 100 (velocities read), and a higher curve (RESULTS.md, twenty-eighth session)
+beta: 100.0   # at 1 g reads the joint velocities poorly
 lr: 3.0e-4
 gamma: 0.95
 max_grad_norm: 0.5
 reward_scale: 1.0
 conv: [[32, 8, 4], [64, 4, 2], [64, 3, 1]]
 hidden: 256
-cnn_dtype: bfloat16   # as in the CartPole and Pendulum configs, whose runs learned with it
+cnn_dtype: bfloat16   # the CNN on tensor cores
 state_scale: [1.0, 1.0, 1.0, 1.0, 0.1, 0.1, 10.0, 10.0, 0.1, 0.1, 0.1]   # cos q, sin q, target, q_dot, fingertip - target
 rollout_len: 32
 epochs: 4

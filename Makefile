@@ -4,7 +4,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed-$(shell cksum < pyproject.toml | cut -d' ' -f1)
 
-.PHONY: setup test train show bench clean
+.PHONY: setup test train show bench check-wheel clean
 
 setup: $(STAMP)
 
@@ -21,11 +21,15 @@ test: setup
 train: setup
 	$(BIN)/python -m psrl_jax.train --env cartpole --config configs/cartpole-small.yaml --k 0 --seeds 8 --out runs/make-train
 
+# the wheel in a fresh venv outside the checkout: psrl-train --dry-run and a tiny run use the committed config
+check-wheel: setup
+	.ci/check-wheel
+
 show: setup
-	$(BIN)/python -m envs.show --env all --out docs/envs.png
+	$(BIN)/python -m psrl_jax.envs.show --env all --out docs/envs.png
 
 bench: setup
-	$(BIN)/python -m envs.bench
+	$(BIN)/python -m psrl_jax.envs.bench
 
 clean:
 	rm -rf $(VENV) .pytest_cache

@@ -1,29 +1,34 @@
 """Pixel environments in JAX (five classic-control tasks and an MJX Reacher), each exposing
-its true state.
+its true state: `psrl_jax.envs` (the folder envs/ of the repository).
 
+    from psrl_jax import envs
     env = envs.make("cartpole")                 # uint8[4, 64, 64] observations
     env = envs.make("pendulum", pixels=False)   # the true state as observation
     obs, state = env.reset(key)
     obs, state, reward, terminated, truncated, info = env.step(key, state, action)
     s = env.true_state(state)                   # float32[env.state_size], entries named by env.state_names
+    frame = env.render(state)                   # uint8[64, 64], the frame of that state
+
+`register()` makes every env known to gymnax (`gymnax.make("psrl/cartpole")`) and Gymnasium
+(`gymnasium.make("psrl/cartpole")`, `gymnasium.make_vec`); nothing is registered on import.
 """
 
 from __future__ import annotations
 
 import importlib
 
-from envs.base import Env, PixelEnv, PixelState
+from .base import Env, PixelEnv, PixelState
 
-# name -> "module:Class", imported on first use so `import envs` stays light.
+# name -> ".module:Class" of this package, imported on first use so importing it stays light.
 REGISTRY = {
-    "cartpole": "envs.cartpole:CartPole",
-    "cartpole-continuous": "envs.cartpole_continuous:ContinuousCartPole",
-    "acrobot": "envs.acrobot:Acrobot",
-    "mountaincar": "envs.mountaincar:MountainCar",
-    "pendulum": "envs.pendulum:Pendulum",
-    "reacher": "envs.reacher:Reacher",
+    "cartpole": ".cartpole:CartPole",
+    "cartpole-continuous": ".cartpole_continuous:ContinuousCartPole",
+    "acrobot": ".acrobot:Acrobot",
+    "mountaincar": ".mountaincar:MountainCar",
+    "pendulum": ".pendulum:Pendulum",
+    "reacher": ".reacher:Reacher",
 }
-OPTIONS = {"image_size": 64, "frame_stack": 4, "pixels": True, "last_action": False}
+OPTIONS = {"image_size": 64, "frame_stack": 4, "pixels": True, "last_action": False, "channels_last": False}
 MIN_IMAGE_SIZE = 8
 
 
@@ -44,7 +49,10 @@ def make(name: str, **options) -> Env | PixelEnv:
     pixels (bool, default True; False gives the true state float32[n] as observation),
     last_action (bool, default False; each frame shows the action that led to it in its top-left
     corner, `PixelEnv.action_marks`: a frame fixes positions, so without it a stack of frames
-    shows the state one step late, missing the last action's effect on the velocities).
+    shows the state one step late, missing the last action's effect on the velocities),
+    channels_last (bool, default False; True gives observations uint8[H, W, L], the layout of
+    flax's and brax's vision networks, instead of uint8[L, H, W]).
+    With pixels=False, `render` still draws frames of image_size.
     Raises ValueError naming the valid choices for an unknown name or option.
     """
     if name not in REGISTRY:
@@ -56,14 +64,28 @@ def make(name: str, **options) -> Env | PixelEnv:
     opts = {**OPTIONS, **options}
     _check_int("image_size", opts["image_size"], MIN_IMAGE_SIZE)
     _check_int("frame_stack", opts["frame_stack"], 1)
-    for flag in ("pixels", "last_action"):
+    for flag in ("pixels", "last_action", "channels_last"):
         if not isinstance(opts[flag], bool):
             raise ValueError(f"envs.make: {flag} must be True or False, got {opts[flag]!r}")
     module, cls = REGISTRY[name].split(":")
-    env = getattr(importlib.import_module(module), cls)()
+    env = getattr(importlib.import_module(module, __package__), cls)()
+    env.render_size = opts["image_size"]
     if not opts["pixels"]:
         return env
-    return PixelEnv(env, opts["image_size"], opts["frame_stack"], opts["last_action"])
+    return PixelEnv(env, opts["image_size"], opts["frame_stack"], opts["last_action"], opts["channels_last"])
 
 
-__all__ = ["Env", "PixelEnv", "PixelState", "REGISTRY", "OPTIONS", "make", "names"]
+def register() -> list[str]:
+    """Register every env with gymnax and Gymnasium as "psrl/<name>"; -> those ids.
+
+    `gymnax.make("psrl/pendulum", **options)` then returns (env, env.default_params), and
+    `gymnasium.make("psrl/pendulum", render_mode="rgb_array", **options)` and
+    `gymnasium.make_vec("psrl/pendulum", num_envs)` wrap it with gymnax's Gymnasium wrappers
+    (`interop`). Registering again does nothing.
+    """
+    from . import interop
+
+    return interop.register()
+
+
+__all__ = ["Env", "PixelEnv", "PixelState", "REGISTRY", "OPTIONS", "make", "names", "register"]

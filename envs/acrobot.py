@@ -11,8 +11,8 @@ import jax.numpy as jnp
 import numpy as np
 from gymnax.environments.classic_control.acrobot import Acrobot as GymnaxAcrobot
 
-from envs import render
-from envs.base import GymnaxEnv
+from . import render
+from .base import GymnaxEnv
 
 LINK_WIDTH = 0.15
 JOINT_WIDTH = 0.1

@@ -1,7 +1,7 @@
 """Environment throughput: physics + render + frame stack, every pixel consumed.
 
-    python -m envs.bench                                   # all envs, a range of batch sizes
-    python -m envs.bench --envs cartpole --batch 1024,4096 --steps 200 --json bench.json
+    python -m psrl_jax.envs.bench                                   # all envs, a range of batch sizes
+    python -m psrl_jax.envs.bench --envs cartpole --batch 1024,4096 --steps 200 --json bench.json
 
 For each env and batch size B, one jitted program resets B envs and runs `--steps` steps of
 uniformly random actions in a `lax.scan`, summing every pixel of every observation into a
@@ -21,7 +21,7 @@ import time
 import jax
 import jax.numpy as jnp
 
-import envs
+from . import make, names as registered
 
 
 def checksum(obs: jax.Array) -> jax.Array:
@@ -115,8 +115,8 @@ def _ints(text: str) -> list[int]:
 
 
 def main(argv=None) -> int:
-    p = argparse.ArgumentParser(prog="python -m envs.bench", description=__doc__.split("\n")[0])
-    p.add_argument("--envs", default="all", help=f"comma list of {', '.join(envs.names())}, or all")
+    p = argparse.ArgumentParser(prog="python -m psrl_jax.envs.bench", description=__doc__.split("\n")[0])
+    p.add_argument("--envs", default="all", help=f"comma list of {', '.join(registered())}, or all")
     p.add_argument("--batch", type=_ints, default=[1024, 4096, 16384], help="comma list of batch sizes")
     p.add_argument("--steps", type=int, default=100, help="steps per timed run")
     p.add_argument("--repeats", type=int, default=3, help="timed runs (median reported)")
@@ -125,9 +125,9 @@ def main(argv=None) -> int:
     p.add_argument("--no-baseline", action="store_true", help="skip gymnax's state-only CartPole")
     p.add_argument("--json", help="also write the results to this file")
     a = p.parse_args(argv)
-    names = envs.names() if a.envs == "all" else a.envs.split(",")
+    names = registered() if a.envs == "all" else a.envs.split(",")
     try:
-        built = [envs.make(n, image_size=a.image_size, frame_stack=a.frame_stack) for n in names]
+        built = [make(n, image_size=a.image_size, frame_stack=a.frame_stack) for n in names]
     except ValueError as e:
         p.error(str(e))
     if not a.no_baseline:

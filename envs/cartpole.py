@@ -10,8 +10,8 @@ import jax.numpy as jnp
 import numpy as np
 from gymnax.environments.classic_control.cartpole import CartPole as GymnaxCartPole
 
-from envs import render
-from envs.base import GymnaxEnv
+from . import render
+from .base import GymnaxEnv
 
 CART_HALF = (0.25, 0.125)  # half width, half height (m)
 AXLE_Y = CART_HALF[1] / 2

@@ -9,7 +9,7 @@ from __future__ import annotations
 import jax.numpy as jnp
 from gymnax.environments import spaces
 
-from envs.cartpole import CartPole
+from .cartpole import CartPole
 
 
 class ContinuousCartPole(CartPole):

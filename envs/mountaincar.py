@@ -10,8 +10,8 @@ import jax.numpy as jnp
 import numpy as np
 from gymnax.environments.classic_control.mountain_car import MountainCar as GymnaxMountainCar
 
-from envs import render
-from envs.base import GymnaxEnv
+from . import render
+from .base import GymnaxEnv
 
 CAR_HALF = (0.09, 0.035)
 WHEEL_RADIUS = 0.025

@@ -10,8 +10,8 @@ import jax.numpy as jnp
 import numpy as np
 from gymnax.environments.classic_control.pendulum import Pendulum as GymnaxPendulum
 
-from envs import render
-from envs.base import GymnaxEnv
+from . import render
+from .base import GymnaxEnv
 
 ROD_LENGTH, ROD_WIDTH, PIVOT_WIDTH = 1.0, 0.2, 0.1
 ROD, PIVOT, GROUND = 0.0, 0.8, 1.0

@@ -37,8 +37,8 @@ from flax import struct
 from gymnax.environments import spaces
 from mujoco import mjx
 
-from envs import render
-from envs.base import Env
+from . import render
+from .base import Env
 
 MJCF = """
 <mujoco model="psrl-reacher">

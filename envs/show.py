@@ -1,9 +1,9 @@
 """Look at what the agent sees: a contact sheet (and optionally a GIF) of an episode's frames.
 
-    python -m envs.show --env cartpole --out cartpole.png          # contact sheet, PNG
-    python -m envs.show --env pendulum --out pendulum.png --gif    # and pendulum.gif
-    python -m envs.show --env all --out envs.png                   # one frame of each env
-    python -m envs.show --env cartpole --out marked.png --last-action   # frames that show the last action
+    python -m psrl_jax.envs.show --env cartpole --out cartpole.png          # contact sheet, PNG
+    python -m psrl_jax.envs.show --env pendulum --out pendulum.png --gif    # and pendulum.gif
+    python -m psrl_jax.envs.show --env all --out envs.png                   # one frame of each env
+    python -m psrl_jax.envs.show --env cartpole --out marked.png --last-action   # frames that show the last action
 
 Actions are uniformly random. Each tile is the newest frame of the observation's stack,
 enlarged with nearest-neighbour sampling so the pixels stay visible, with its step number.
@@ -17,13 +17,13 @@ from pathlib import Path
 
 import numpy as np
 
-import envs
-from envs.pictures import contact_sheet, episode_frames, write_gif
+from . import make, names as registered
+from .pictures import contact_sheet, episode_frames, write_gif
 
 
 def main(argv=None) -> int:
-    p = argparse.ArgumentParser(prog="python -m envs.show", description=__doc__.split("\n")[0])
-    p.add_argument("--env", required=True, help=f"one of {', '.join(envs.names())}, or all")
+    p = argparse.ArgumentParser(prog="python -m psrl_jax.envs.show", description=__doc__.split("\n")[0])
+    p.add_argument("--env", required=True, help=f"one of {', '.join(registered())}, or all")
     p.add_argument("--out", required=True, help="PNG file to write")
     p.add_argument("--gif", nargs="?", const="", default=None, help="also write a GIF (default: OUT with .gif)")
     p.add_argument("--seed", type=int, default=0)
@@ -36,9 +36,9 @@ def main(argv=None) -> int:
     a = p.parse_args(argv)
     out = Path(a.out)
     out.parent.mkdir(parents=True, exist_ok=True)
-    names = envs.names() if a.env == "all" else [a.env]
+    names = registered() if a.env == "all" else [a.env]
     try:
-        built = [envs.make(n, image_size=a.image_size, frame_stack=1, last_action=a.last_action) for n in names]
+        built = [make(n, image_size=a.image_size, frame_stack=1, last_action=a.last_action) for n in names]
     except ValueError as e:
         p.error(str(e))
 

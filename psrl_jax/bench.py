@@ -24,8 +24,7 @@ import sys
 
 import jax
 
-import envs
-from psrl_jax import cli, grid_search
+from psrl_jax import cli, envs, grid_search
 from psrl_jax.benchmarks import chunks, profile, scaling
 from psrl_jax.config import ConfigError, check_env, config_from_flags, parse_overrides
 
@@ -42,7 +41,7 @@ def _plain(tree):  # figures for JSON: no metrics arrays
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="python -m psrl_jax.bench", description=__doc__.split("\n")[0])
+    p = cli.parser("python -m psrl_jax.bench", description=__doc__.split("\n")[0])
     p.add_argument("what", choices=("scaling", "chunks", "profile"))
     p.add_argument("--env", default="cartpole", help=f"one of {', '.join(envs.names())}")
     p.add_argument("--method", default=None)

@@ -7,10 +7,11 @@ import sys
 import time
 from pathlib import Path
 
-import envs
-from psrl_jax import checkpoint, runner
-from psrl_jax.config import Config, ConfigError, config_from_flags, check_env, parse_overrides
+import psrl_jax
+from psrl_jax import checkpoint, envs, runner
+from psrl_jax.config import Config, ConfigError, check_env, config_from_flags, describe_keys, parse_overrides
 from psrl_jax.errors import Interrupted, RunFailed
+from psrl_jax.loggers import LOGGERS, make_loggers
 from psrl_jax.methods import METHODS
 from psrl_jax.observers import Observer, Observers, ProgressBar, RunResult
 from psrl_jax.run_folder import RunFolder
@@ -26,9 +27,28 @@ def numbers(kind):
     return parse
 
 
+class _ListKeys(argparse.Action):
+    """--list-keys: print every config key (config.describe_keys) and exit, as --help does."""
+
+    def __init__(self, option_strings, dest, **kwargs):
+        super().__init__(option_strings, dest, nargs=0, default=argparse.SUPPRESS,
+                         help="print every config key (--set KEY=VALUE) with its default, range and doc, and exit")
+
+    def __call__(self, parser, namespace, values, option_string=None):
+        print(describe_keys())
+        parser.exit()
+
+
+def parser(prog: str, description: str, **options) -> argparse.ArgumentParser:
+    """An argparse parser of a psrl-jax command line, with --version."""
+    p = argparse.ArgumentParser(prog=prog, description=description, **options)
+    p.add_argument("--version", action="version", version=f"psrl-jax {psrl_jax.__version__}")
+    return p
+
+
 def training_parser(prog: str, description: str) -> argparse.ArgumentParser:
     """The trainer's flags (psrl_jax.train; psrl_jax.sweep takes them too)."""
-    p = argparse.ArgumentParser(prog=prog, description=description)
+    p = parser(prog, description)
     p.add_argument("--env", help=f"one of {', '.join(envs.names())}")
     p.add_argument("--method", default=None, help=f"one of {', '.join(METHODS)} (default psrl)")
     p.add_argument("--algo", default=None, help="ddqn or ppo (default: the env's, from its config)")
@@ -40,12 +60,17 @@ def training_parser(prog: str, description: str) -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=0, help="first seed")
     p.add_argument("--total-steps", type=int, default=None, help="env steps per agent")
     p.add_argument("--config", default=None, help="YAML config file (default: configs/<env>.yaml)")
-    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="override a config key")
+    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                   help="override a config key (repeatable; --list-keys lists them)")
+    p.add_argument("--list-keys", action=_ListKeys)
     p.add_argument("--out", default=None, help="output folder (default: runs/<env>-<method>-<time>)")
     p.add_argument("--resume", default=None, metavar="DIR", help="continue the interrupted run in DIR")
     p.add_argument("--chunk", type=int, default=None, help="agents per vmapped group (default: as many as fit)")
     p.add_argument("--dry-run", action="store_true", help="print the plan (agents, memory per agent, groups) and exit")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.add_argument("--log", action="append", default=[], choices=list(LOGGERS),
+                   help="also log the curves for tensorboard (RUN/tensorboard/) or wandb (offline unless WANDB_MODE "
+                        "says otherwise); repeatable; with --resume too")
     return p
 
 
@@ -110,15 +135,17 @@ def load_resumed(path: str) -> tuple[RunFolder, Config, list[dict], int | None]:
 
 
 def run_for_shell(config: Config, agents: list[dict], folder: RunFolder, progress: bool, chunk, command: str,
-                  observer: Observer | None = None) -> tuple[RunResult | None, int | None]:
-    """runner.run_agents with a progress bar (and `observer`) -> (result, None), or (None, exit code) once the reason the
-    run stopped is printed: 130 on a signal (with the `--resume` line of `command`) or a Ctrl-C that
-    aborts, 3 on a RunFailed, 2 on a checkpoint this version cannot resume."""
+                  observer: Observer | None = None, log: list[str] = ()) -> tuple[RunResult | None, int | None]:
+    """runner.run_agents with a progress bar, `observer` and the loggers named in `log` -> (result, None),
+    or (None, exit code) once the reason the run stopped is printed: 130 on a signal (with the `--resume`
+    line of `command`) or a Ctrl-C that aborts, 3 on a RunFailed, 2 on a checkpoint this version cannot
+    resume."""
     bar = ProgressBar(config.num_evals, progress)
     out = folder.path
     try:
         try:
-            return runner.run_agents(config, agents, folder, Observers([bar, observer]), chunk), None
+            watchers = Observers([bar, observer, *make_loggers(list(log), folder, config, agents)])
+            return runner.run_agents(config, agents, folder, watchers, chunk), None
         finally:
             bar.close()
     except Interrupted as e:

@@ -9,6 +9,8 @@ from __future__ import annotations
 
 import dataclasses
 import difflib
+from importlib.resources import files
+from importlib.resources.abc import Traversable
 from pathlib import Path
 from typing import Any
 
@@ -16,14 +18,13 @@ import jax.numpy as jnp
 import yaml
 from flax import struct
 
-import envs  # envs know nothing of training; the config asks the registry for names and builds its env
+from psrl_jax import envs  # envs know nothing of training; the config asks their registry and builds its env
 from psrl_jax.methods import METHODS
 
 ALGOS = ("ddqn", "ppo")
 # The paper's algorithm per env: DDQN where actions are few, PPO where they are continuous.
 DEFAULT_ALGO = {"cartpole": "ddqn", "acrobot": "ddqn", "mountaincar": "ddqn",
                 "pendulum": "ppo", "cartpole-continuous": "ppo", "reacher": "ppo"}
-CONFIG_DIR = Path(__file__).resolve().parent.parent / "configs"
 
 
 class ConfigError(ValueError):
@@ -163,11 +164,19 @@ def _coerce(key: str, value: Any) -> Any:
     return value
 
 
-def load_yaml(path: str | Path) -> dict:
-    path = Path(path)
+def load_yaml(path) -> dict:
+    """A config file's keys and values (path: a file, or a committed config of psrl_jax.configs).
+    ConfigError for a file that is missing, not YAML, or not a mapping."""
+    path = path if isinstance(path, Traversable) else Path(path)
     if not path.is_file():
         raise ConfigError(f"config file {str(path)!r} not found")
-    data = yaml.safe_load(path.read_text()) or {}
+    try:
+        data = yaml.safe_load(path.read_text()) or {}
+    except yaml.YAMLError as e:
+        where = getattr(e, "problem_mark", None)
+        at = f" at line {where.line + 1}, column {where.column + 1}" if where else ""
+        raise ConfigError(f"config file {str(path)!r} is not valid YAML{at}: "
+                          f"{getattr(e, 'problem', None) or str(e).splitlines()[0]}") from None
     if not isinstance(data, dict):
         raise ConfigError(f"config file {str(path)!r} must hold a mapping of keys to values")
     return data
@@ -190,16 +199,29 @@ def parse_overrides(items: list[str]) -> dict:
     return out
 
 
-def env_config_path(env: str) -> Path:
-    return CONFIG_DIR / f"{env}.yaml"
+def committed_configs() -> dict[str, Traversable]:
+    """The configs that ship with psrl-jax (psrl_jax.configs, the folder configs/): name -> file."""
+    return {f.name[:-5]: f for f in sorted(files("psrl_jax.configs").iterdir(), key=lambda f: f.name)
+            if f.name.endswith(".yaml")}
+
+
+def env_config_path(env: str) -> Traversable:
+    """The committed config of `env`; ConfigError naming the env where there is none."""
+    committed = committed_configs()
+    if env not in committed:
+        raise ConfigError(f"no committed config for env {env!r} (psrl_jax.configs holds {', '.join(committed)}); "
+                          "give one with --config FILE")
+    return committed[env]
 
 
 def make_config(env: str | None = None, config_file: str | None = None, overrides: dict | None = None) -> Config:
-    """Defaults < configs/<env>.yaml (or `config_file`) < overrides, validated."""
+    """Defaults < the env's committed config (configs/<env>.yaml, or `config_file`) < overrides, validated.
+    ConfigError for a bad value, or an env that has no committed config and no `config_file`."""
     values: dict = {}
     if config_file is not None:
         values.update(load_yaml(config_file))
-    elif env is not None and env_config_path(env).is_file():
+    elif env is not None:
+        check_env(env)
         values.update(load_yaml(env_config_path(env)))
     if env is not None:
         values["env"] = env
@@ -290,6 +312,30 @@ def validate(config: Config) -> None:
         what = "learning_starts + num_envs x train_every x num_evals"
     if config.total_steps < needed:
         raise ConfigError(f"total_steps ({config.total_steps}) must be >= {needed} ({what})")
+
+
+def describe_keys() -> str:
+    """Every config key, a line each: its default, its range or choices, whether a sweep may vary it (a
+    traced HParams field), and its doc."""
+    traced = set(HParams.__dataclass_fields__)
+    width = max(map(len, FIELDS))
+    lines = []
+    for name, f in FIELDS.items():
+        low, high, choices = f.metadata["low"], f.metadata["high"], f.metadata["choices"]
+        allowed = [f"one of {', '.join(choices)}" if choices else
+                   f"in [{low}, {high}]" if low is not None and high is not None else
+                   f">= {low}" if low is not None else ""] + (["sweepable"] if name in traced else [])
+        allowed = "; ".join(a for a in allowed if a)
+        doc = f.metadata["doc"] if not choices else ""  # the choices are the doc of a choice key
+        default = list(f.default) if isinstance(f.default, tuple) else f.default
+        lines.append(f"{name:<{width}}  {default!r}" + (f"  ({allowed})" if allowed else "") + (f"  {doc}" if doc else ""))
+    return "\n".join(lines)
+
+
+def non_default(config: Config) -> dict:
+    """The keys whose values differ from Config's defaults, as to_dict gives them (YAML-ready)."""
+    defaults = to_dict(Config())
+    return {k: v for k, v in to_dict(config).items() if v != defaults[k]}
 
 
 def to_dict(config: Config) -> dict:

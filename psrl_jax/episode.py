@@ -24,12 +24,12 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from envs.pictures import write_gif
+from psrl_jax.envs.pictures import write_gif
 from psrl_jax import plots
-from psrl_jax.agents import agent_hparams
 from psrl_jax.config import Config
 from psrl_jax.evaluate import make_trace
 from psrl_jax.methods import METHODS
+from psrl_jax.policy import load_policies
 from psrl_jax.programs import compiler_options
 from psrl_jax.run_folder import RunFolder, unfinished
 from psrl_jax.trainers import make_trainer
@@ -57,32 +57,28 @@ def make_episode(config: Config):
 
 
 def record_episodes(run_dir: str | Path, agents: list[int], seed: int = 0, out: str | Path | None = None,
-          scale: int = 4) -> list[dict]:
-    """Write each agent's episode (module docstring) to `out` (default RUN/watch) -> one dict per agent: "agent"
-    (its index), its run.json entry, "return", "steps", "state_mse" (NaN without g) and "files"."""
-    folder = RunFolder(run_dir)
-    config, spec, done = folder.check_trained(agents)
-    out = Path(out) if out is not None else folder.watch_dir
+                    scale: int = 4) -> list[dict]:
+    """Write each agent's episode (module docstring) to `out` (default RUN/watch) -> one dict per agent:
+    "agent" (its index), its run.json entry, "return", "steps", "state_mse" (NaN without g) and "files"."""
+    policies = load_policies(run_dir, agents)
+    config = policies[0].config
+    out = Path(out) if out is not None else RunFolder(run_dir).watch_dir
     out.mkdir(parents=True, exist_ok=True)
-    params = folder.load_part(agents)
-    env_steps = folder.load_part(agents, "env_steps")
-    evals = [done[i] for i in agents]
     episode = jax.jit(make_episode(config), compiler_options=compiler_options(config))
     names = config.make_env(pixels=False).state_names
-    has_g = METHODS[config.method].bottleneck
+    has_g = policies[0].has_state_predictor
     rows = []
-    for j, i in enumerate(agents):
-        agent = spec[i]
-        hparams = agent_hparams(config, agent)
+    for policy in policies:
+        agent, i, evals = policy.agent, policy.index, policy.evals_done
         key = jax.random.fold_in(jax.random.key(seed), agent["seed"])
-        data = jax.device_get(episode(jax.tree.map(lambda p: p[j], params), hparams, env_steps[j], key))
+        data = jax.device_get(episode(policy.params, policy.hparams, policy.env_steps, key))
         steps = int(data["alive"].sum())
         ep = {k: np.asarray(v[:steps]) for k, v in data.items() if k != "alive"}
         if not has_g:
             ep["g"] = np.full_like(ep["s"], np.nan)
         ret, mse = float(ep["reward"].sum()), float(np.mean(np.square(ep["g"] - ep["s"])))
         label = ", ".join(f"{k} {v}" for k, v in agent.items())
-        when = unfinished(evals[j], config.num_evals)
+        when = unfinished(evals, config.num_evals)
         when = f", {when}" if when else ""
         title = f"{config.env} / {config.method}, agent {i} ({label}{when}): return {ret:g} in {steps} steps" + (
             f", MSE of g {mse:.3g}" if has_g else "")
@@ -91,7 +87,7 @@ def record_episodes(run_dir: str | Path, agents: list[int], seed: int = 0, out: 
         write_gif(ep["frames"], labels, stem.with_suffix(".gif"), scale, ms=40)
         plots.state_trace(ep["s"], ep["g"] if has_g else None, names, stem.with_suffix(".png"), title)
         np.savez_compressed(stem.with_suffix(".npz"), **ep)
-        rows.append({"agent": i, **agent, "evals_done": evals[j], "num_evals": config.num_evals,
+        rows.append({"agent": i, **agent, "evals_done": evals, "num_evals": config.num_evals,
                      "return": ret, "steps": steps, "state_mse": mse,
                      "files": [str(stem.with_suffix(x)) for x in (".gif", ".png", ".npz")]})
     return rows

@@ -10,12 +10,13 @@ from __future__ import annotations
 import argparse
 import sys
 
+from psrl_jax import cli
 from psrl_jax.config import ConfigError
 from psrl_jax.state_probe import format_report, probe_report
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="python -m psrl_jax.probe",
+    p = cli.parser("python -m psrl_jax.probe",
                                 description="How well each agent's g(o) reads each dimension of the true state.")
     p.add_argument("run", help="a run's folder (train's or sweep's --out, a reproduce cell), finished or not")
     p.add_argument("--agent", type=int, nargs="+", default=None, help="agents to probe (metrics.csv's agent; default all)")

@@ -39,7 +39,7 @@ import time
 
 import jax
 
-from psrl_jax import reproduction
+from psrl_jax import cli, reproduction
 from psrl_jax.compilation_cache import keep_compiled
 from psrl_jax.config import ConfigError, check_env, parse_overrides
 from psrl_jax.errors import Interrupted
@@ -49,7 +49,7 @@ from psrl_jax.run_folder import ResultsFolder
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="python -m psrl_jax.reproduce", description=__doc__.split("\n")[0])
+    p = cli.parser("python -m psrl_jax.reproduce", description=__doc__.split("\n")[0])
     p.add_argument("--envs", default=",".join(ENVS), help=f"comma list of envs (default all: {','.join(ENVS)})")
     p.add_argument("--seeds", type=int, default=None, help=f"seeds per method and grid point, vmapped (default {SEEDS})")
     p.add_argument("--out", default="results", help="output folder (default results/)")

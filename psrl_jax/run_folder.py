@@ -15,6 +15,7 @@ A run folder holds:
     sweep.json, sweep.csv, sweep.png, best.yaml     a sweep's grid, table, figure and best config
     probe.json, probe-report.json, watch/           Table 1's numbers (a reproduction's psrl cell),
                                                     psrl_jax.probe's report, psrl_jax.watch's episodes
+    tensorboard/agent-NNN/, wandb/                  the curves for TensorBoard and W&B (--log)
 Text files are written to a temporary name in the folder and then renamed, so a reader never sees
 half a file; a group's checkpoint is written in the order above, so that an interruption at any
 moment leaves the previous one whole. In a run of several processes, process 0 writes all but the
@@ -134,6 +135,8 @@ class RunFolder:
         self.probe_file = self.path / "probe.json"
         self.probe_report_file = self.path / "probe-report.json"
         self.watch_dir = self.path / "watch"
+        self.tensorboard_dir = self.path / "tensorboard"
+        self.wandb_dir = self.path / "wandb"
 
     def __repr__(self) -> str:
         return f"RunFolder({str(self.path)!r})"

@@ -25,10 +25,11 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from psrl_jax.agents import agent_hparams, point_label
+from psrl_jax.agents import point_label
 from psrl_jax.config import Config, ConfigError
 from psrl_jax.evaluate import make_trace
 from psrl_jax.methods import METHODS
+from psrl_jax.policy import load_policies
 from psrl_jax.programs import compiler_options
 from psrl_jax.run_folder import RunFolder, unfinished, write_json
 from psrl_jax.trainers import make_trainer
@@ -115,18 +116,17 @@ def probe_agents(run_dir: str | Path, agents: list[int], episodes: int, seed: in
     differs between agents whose policies visit different states), fit_steps, test_steps, and
     per dimension of s (lists, in the order of the env's state_names) the held-out
     `dimension_scores`: raw_mse_dims, state_var_dims, explained_dims, corr_dims."""
-    folder = RunFolder(run_dir)
-    config, run_agents, _ = folder.load_spec()
-    spec = [run_agents[i] for i in agents]
+    def stacked(policies):
+        return tuple(jax.tree.map(lambda *x: jnp.stack(x), *[getattr(p, part) for p in policies])
+                     for part in ("params", "hparams"))
 
-    def stacked(indices):
-        hparams = [agent_hparams(config, run_agents[i]) for i in indices]
-        return folder.load_part(indices), jax.tree.map(lambda *x: jnp.stack(x), *hparams)
-
-    params, hparams = stacked(agents)
-    actor = None if actors is None else stacked(actors)
-    keys = jnp.stack([jax.random.split(jax.random.fold_in(jax.random.key(seed), run_agents[i]["seed"]))
-                      for i in (agents if actors is None else actors)])
+    policies = load_policies(run_dir, agents)
+    config, spec = policies[0].config, [p.agent for p in policies]
+    params, hparams = stacked(policies)
+    acting = None if actors is None else load_policies(run_dir, actors)
+    actor = None if acting is None else stacked(acting)
+    keys = jnp.stack([jax.random.split(jax.random.fold_in(jax.random.key(seed), p.agent["seed"]))
+                      for p in (acting or policies)])
     collect = jax.jit(jax.vmap(make_collect(config, episodes)), compiler_options=compiler_options(config))
     fit, test = (jax.device_get(collect(params, hparams, keys[:, j], actor)) for j in (0, 1))  # fit, held-out
     rows = []

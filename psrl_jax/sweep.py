@@ -21,6 +21,7 @@ import sys
 from psrl_jax import cli, grid_search, memory
 from psrl_jax.agents import agent_grid, point_label
 from psrl_jax.config import ConfigError
+from psrl_jax.loggers import check_loggers
 from psrl_jax.run_folder import RunFolder
 
 COMMAND = "psrl_jax.sweep"
@@ -30,6 +31,7 @@ def build_parser():
     """The trainer's options (--k, --beta, ... sweep as in the trainer), plus --grid."""
     p = argparse.ArgumentParser(prog=f"python -m {COMMAND}", description=__doc__.split("\n")[0],
                                 parents=[cli.training_parser(f"python -m {COMMAND}", "")], conflict_handler="resolve")
+    # the parent's --version and --list-keys come along
     p.add_argument("--grid", action="append", default=[], metavar="KEY=V1,V2,...",
                    help=f"values of a traced hyperparameter (repeatable; every combination is a grid point): "
                         f"{', '.join(grid_search.sweepable())}")
@@ -42,6 +44,7 @@ def build_parser():
 def main(argv=None) -> int:
     a = build_parser().parse_args(argv)
     try:
+        check_loggers(a.log)
         if a.resume:
             folder = RunFolder(a.resume)
             if not folder.holds_sweep():
@@ -76,7 +79,7 @@ def main(argv=None) -> int:
           f"{seeds} seed(s) = {len(agents)} agent(s) on {config.env} with {config.method} "
           f"({config.algo}), {config.total_steps:,} env steps each; compiling...", flush=True)
     result, code = cli.run_for_shell(config, agents, folder, not a.no_progress, chunk, COMMAND,
-                                     grid_search.SweepWriter(folder, config, grid))
+                                     grid_search.SweepWriter(folder, config, grid), a.log)
     if code is not None:
         return code
     ranking = grid_search.rank(grid_search.table(result, keys), keys)

@@ -14,10 +14,12 @@ from __future__ import annotations
 
 import sys
 
-import envs
-from psrl_jax import cli, memory
+import yaml
+
+from psrl_jax import cli, envs, memory
 from psrl_jax.agents import agent_grid
-from psrl_jax.config import ConfigError, load_yaml
+from psrl_jax.config import ConfigError, load_yaml, non_default
+from psrl_jax.loggers import check_loggers
 from psrl_jax.outputs import format_summary, summarise
 from psrl_jax.run_folder import RunFolder
 
@@ -31,6 +33,7 @@ def build_parser():
 def main(argv=None) -> int:
     a = build_parser().parse_args(argv)
     try:
+        check_loggers(a.log)
         if a.resume:
             folder, config, agents, chunk = cli.load_resumed(a.resume)
         else:
@@ -43,6 +46,9 @@ def main(argv=None) -> int:
             chunk = a.chunk
             if a.dry_run:
                 print(memory.plan_text(config, agents, chunk))
+                source = a.config or f"the committed config of {config.env}"
+                print(f"config from {source}, --set and the flags; the keys that differ from the defaults:\n"
+                      + yaml.safe_dump(non_default(config), sort_keys=False, default_flow_style=None).rstrip())
                 return 0
             folder = RunFolder(a.out or cli.default_out(f"{config.env}-{config.method}"))
             folder.refuse_existing(COMMAND)
@@ -52,7 +58,7 @@ def main(argv=None) -> int:
         return 2
     print(f"{'resuming' if a.resume else 'training'} {len(agents)} agent(s) on {config.env} with {config.method} "
           f"({config.algo}), {config.total_steps:,} env steps each; compiling...", flush=True)
-    result, code = cli.run_for_shell(config, agents, folder, not a.no_progress, chunk, COMMAND)
+    result, code = cli.run_for_shell(config, agents, folder, not a.no_progress, chunk, COMMAND, log=a.log)
     if code is not None:
         return code
     print(format_summary(config, result, summarise(result)))

@@ -14,13 +14,14 @@ import argparse
 import math
 import sys
 
+from psrl_jax import cli
 from psrl_jax.config import ConfigError
 from psrl_jax.episode import record_episodes
 from psrl_jax.run_folder import unfinished
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="python -m psrl_jax.watch", description=__doc__.split("\n")[0])
+    p = cli.parser("python -m psrl_jax.watch", description=__doc__.split("\n")[0])
     p.add_argument("run", help="a run's folder (train's or sweep's --out, a reproduce cell), finished or not")
     p.add_argument("--agent", type=int, nargs="+", default=[0], help="agents to watch (metrics.csv's agent)")
     p.add_argument("--seed", type=int, default=0, help="picks the episode")

@@ -29,8 +29,9 @@ def _tracked(*patterns: str) -> list[Path]:
 
 
 def test_the_readme_python_examples_run(tmp_path, monkeypatch):
-    """Each ```python block of the README, as written, with the tiny configs' sizes put over the
-    values it asks for (the same keys every config has: image size, CNN, envs, budget)."""
+    """The ```python blocks of the README, in order and in one namespace (as a notebook would run them),
+    as written, with the tiny configs' sizes put over the values they ask for (image size, CNN, envs,
+    budget)."""
     real = config_module.make_config
 
     def tiny(env=None, config_file=None, overrides=None):
@@ -41,8 +42,9 @@ def test_the_readme_python_examples_run(tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)
     blocks = re.findall(r"```python\n(.*?)```", README.read_text(), re.S)
     assert blocks
+    namespace = {}
     for block in blocks:
-        exec(compile(block, "README.md", "exec"), {})
+        exec(compile(block, "README.md", "exec"), namespace)
     assert (tmp_path / "runs" / "pendulum-k" / "metrics.csv").is_file()  # the run folder it says it writes
 
 

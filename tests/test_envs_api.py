@@ -8,7 +8,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-import envs
+from psrl_jax import envs
 
 GYM_IDS = {"cartpole": "CartPole-v1", "cartpole-continuous": "CartPole-v1", "acrobot": "Acrobot-v1",
            "mountaincar": "MountainCar-v0", "pendulum": "Pendulum-v1"}

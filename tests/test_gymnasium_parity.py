@@ -16,7 +16,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-import envs
+from psrl_jax import envs
 
 STEPS = 1500
 

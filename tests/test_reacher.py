@@ -17,8 +17,8 @@ import mujoco
 import numpy as np
 import pytest
 
-import envs
-from envs import reacher
+from psrl_jax import envs
+from psrl_jax.envs import reacher
 
 B = 4
 L1, L2 = 0.1, 0.11  # Gym's shoulder-elbow and elbow-fingertip lengths (m)
@@ -228,7 +228,7 @@ def pixel_reset(pixel_env):
 
 @pytest.fixture(scope="module")
 def render(pixel_env):
-    return jax.jit(pixel_env.render)
+    return jax.jit(pixel_env.render_env_state)
 
 
 def _to_px(x, y):

@@ -7,8 +7,8 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-import envs
-from envs import acrobot, render
+from psrl_jax import envs
+from psrl_jax.envs import acrobot, render
 
 XS, YS = render.Canvas(64, (0.0, 0.0), 1.0).grid()
 
@@ -68,7 +68,7 @@ def test_canvas_maps_world_to_pixels():
 
 def _ink(env, env_state):
     """Where a frame differs from the static background: float[H, W] weights."""
-    frame = np.asarray(env.render(env_state), float)
+    frame = np.asarray(env.render_env_state(env_state), float)
     background = np.asarray(render.to_uint8(jnp.asarray(env._background)), float)
     return np.abs(frame - background)
 
@@ -152,18 +152,18 @@ def test_frame_stack_shifts_and_refills_on_reset():
     obs, state = env.reset(jax.random.key(0))
     assert obs.shape == (3, 24, 24) and obs.dtype == jnp.uint8
     assert all(np.array_equal(obs[0], obs[i]) for i in range(3))
-    np.testing.assert_array_equal(obs[-1], env.render(state.env_state))
+    np.testing.assert_array_equal(obs[-1], env.render_env_state(state.env_state))
     step = jax.jit(env.step)
     for t in range(3):
         new, state, *_ = step(jax.random.key(t + 1), state, 1)
         np.testing.assert_array_equal(new[:-1], obs[1:])
-        np.testing.assert_array_equal(new[-1], env.render(state.env_state))
+        np.testing.assert_array_equal(new[-1], env.render_env_state(state.env_state))
         assert not np.array_equal(new[-1], obs[-1])
         obs = new
     falling = state.replace(env_state=state.env_state.replace(theta=jnp.float32(0.25)))
     obs, state, _, terminated, *_ = step(jax.random.key(9), falling, 1)
     assert bool(terminated)
-    first = env.render(state.env_state)
+    first = env.render_env_state(state.env_state)
     assert all(np.array_equal(obs[i], first) for i in range(3))
     np.testing.assert_array_equal(env.true_state(state), env.env.true_state(state.env_state))
 
@@ -186,7 +186,7 @@ def test_frame_stack_over_many_episodes_equals_a_shifted_stack_by_hand(modes, mo
         mode = modes if modes != "ring-then-shift" else ("ring" if t < 30 else "shift")
         k_act, k_step = jax.random.split(key)
         obs, state, _, terminated, truncated, _ = steps[mode](k_step, state, jax.random.randint(k_act, (), 0, 2))
-        frame = np.asarray(env.render(state.env_state))
+        frame = np.asarray(env.render_env_state(state.env_state))
         stack = [frame] * L if terminated | truncated else stack[1:] + [frame]
         ends += bool(terminated | truncated)
         np.testing.assert_array_equal(obs, np.stack(stack), err_msg=f"step {t}")

@@ -9,7 +9,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-import envs
+from psrl_jax import envs
 from psrl_jax.replay import make_replay
 
 E, L, C, N = 3, 3, 12, 40  # envs, frames per stack, slots per env, vector steps added

@@ -1,4 +1,4 @@
-"""`envs.show` writes what it says; `envs.bench` consumes every pixel it reports."""
+"""`psrl_jax.envs.show` writes what it says; `psrl_jax.envs.bench` consumes every pixel it reports."""
 
 from __future__ import annotations
 
@@ -8,8 +8,8 @@ import jax
 import numpy as np
 from PIL import Image
 
-import envs
-from envs import bench, pictures, show
+from psrl_jax import envs
+from psrl_jax.envs import bench, pictures, show
 
 
 def test_show_writes_a_contact_sheet_and_a_gif(tmp_path):

@@ -18,7 +18,7 @@ from PIL import Image
 
 from conftest import TINY_DDQN_LONG, sets
 
-from envs import pictures
+from psrl_jax.envs import pictures
 from psrl_jax import checkpoint, probe, train, watch
 from psrl_jax.run_folder import RunFolder
 

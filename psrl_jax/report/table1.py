@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-import envs
+from psrl_jax import envs
 from psrl_jax.experiment import PROBE_EPISODES, TITLES
 from psrl_jax.outputs import write_csv
 from psrl_jax.run_folder import ResultsFolder, write_text

@@ -41,6 +41,13 @@ def registered():
 # ---- step's info ---------------------------------------------------------------------------
 
 
+
+def _same_frames(a, b):
+    """Frames drawn by two differently compiled programs: equal but for a grey level at a few pixels,
+    where a coverage rounds to .5 (XLA may fuse the float arithmetic otherwise)."""
+    a, b = np.asarray(a, np.int32), np.asarray(b, np.int32)
+    assert a.shape == b.shape and np.abs(a - b).max() <= 1 and np.mean(a != b) <= 0.01, np.abs(a - b).max()
+
 def test_info_keys_match_gymnax_own_step_on_an_episode_that_ends():
     # State observations: our CartPole against gymnax's CartPole-v1 itself, step by step, with
     # a constant push until the pole falls. gymnax's info["final_observation"] is the
@@ -100,7 +107,7 @@ def test_render_takes_the_envs_own_state(name):
     frames = jax.jit(jax.vmap(pixel.render))(state)
     assert frames.shape == (3, 16, 16) and frames.dtype == jnp.uint8
     np.testing.assert_array_equal(frames, obs[:, -1])
-    np.testing.assert_array_equal(jax.jit(jax.vmap(plain.render))(plain_state), obs[:, -1])  # from the physics
+    _same_frames(jax.jit(jax.vmap(plain.render))(plain_state), obs[:, -1])  # from the physics
     assert len({np.asarray(f).tobytes() for f in frames}) == 3  # three different states drawn
 
 
@@ -112,8 +119,8 @@ def test_render_reads_the_newest_slot_of_the_ring(monkeypatch):
     for t in range(3):
         obs, state, *_ = step(jax.random.key(t + 1), state, t % 2)
         np.testing.assert_array_equal(render(state), obs[-1])
-        np.testing.assert_array_equal(plain.render(state.env_state), obs[-1])
-        np.testing.assert_array_equal(pixel.render_env_state(state.env_state), obs[-1])
+        _same_frames(plain.render(state.env_state), obs[-1])
+        _same_frames(pixel.render_env_state(state.env_state), obs[-1])
         assert not np.array_equal(render(state), obs[0])
     assert int(state.head) != 1  # the ring wrapped: render read the newest slot, not the last
 
@@ -233,7 +240,7 @@ def test_gymnasium_make_reset_step_render(name, registered):
                 assert not np.array_equal(obs, np.asarray(g.unwrapped.env_state.ring))
                 obs, _ = g.reset()
             else:
-                np.testing.assert_array_equal(frame[..., 0], draw(state))
+                _same_frames(frame[..., 0], draw(state))
                 np.testing.assert_array_equal(frame[..., 0], obs[-1])
     assert ended == 1
     # gymnax's wrapper writes its metadata into the class's dict (gymnasium.Env's for its own class)
@@ -261,7 +268,7 @@ def test_gymnasium_make_vec(name, registered):
         assert len(frames) == n and all(f.shape == (16, 16, 3) and f.dtype == np.uint8 for f in frames)
         for i in range(n):
             s = jax.tree.map(lambda x: x[i], v.unwrapped.env_state.env_state)
-            np.testing.assert_array_equal(frames[i][..., 2], draw(s))
+            _same_frames(frames[i][..., 2], draw(s))
             np.testing.assert_array_equal(frames[i][..., 0], obs[i, -1])
     # Same-step autoreset: the last step of the episode hands back the new episode's first stack,
     # and the one it ended in Gymnasium's final_obs.

@@ -128,17 +128,18 @@ class Env:
     def render(self, state, params=None) -> jax.Array:
         """The frame of a state (what reset/step return): uint8[render_size, render_size]."""
         del params  # the drawing depends on the state alone
-        canvas, background = self._render_layers()
+        canvas, background = self.render_layers(self.render_size)
         return render.to_uint8(self.draw(state, canvas, background))
 
-    def _render_layers(self):
-        """(canvas, static background) at render_size, drawn once per size and kept."""
+    def render_layers(self, size: int) -> tuple[render.Canvas, np.ndarray]:
+        """(canvas, static background float32[size, size]) at `size`, drawn once per size and kept:
+        the background enters every frame as a constant."""
         cache = self.__dict__.setdefault("_layers", {})
-        if self.render_size not in cache:
+        if size not in cache:
             with jax.ensure_compile_time_eval():  # concrete even when first called under jit
-                canvas = self.canvas(self.render_size)
-                cache[self.render_size] = canvas, np.asarray(self.background(canvas), dtype=np.float32)
-        return cache[self.render_size]
+                canvas = self.canvas(size)
+                cache[size] = canvas, np.asarray(self.background(canvas), dtype=np.float32)
+        return cache[size]
 
 
 class GymnaxEnv(Env):
@@ -214,9 +215,7 @@ class PixelEnv:
         self.frame_stack = frame_stack
         self.last_action = last_action
         self.channels_last = channels_last
-        self.canvas = env.canvas(image_size)
-        # Static layers are drawn once here and enter every step as a constant.
-        self._background = np.asarray(env.background(self.canvas), dtype=np.float32)
+        self.canvas, self._background = env.render_layers(image_size)
 
     name = property(lambda self: self.env.name)
     state_size = property(lambda self: self.env.state_size)

@@ -25,7 +25,7 @@ from psrl_jax.agents import agent_grid, point_label
 from psrl_jax.config import FIELDS, Config, ConfigError, HParams, config_from_flags, make_config, to_dict
 from psrl_jax.jaxpr_use import used_inputs
 from psrl_jax.observers import Observer, Observers, RunResult
-from psrl_jax.outputs import write_csv
+from psrl_jax.outputs import agent_scores, write_csv
 from psrl_jax.run_folder import RunFolder, write_text
 from psrl_jax.trainers import make_trainer
 
@@ -85,9 +85,7 @@ def table(result: RunResult, keys: list[str]) -> list[dict]:
     """One row per agent: its values of the swept `keys`, seed, final_return (the last
     evaluation's), auc (the mean of its evaluation returns) and final_state_mse (raw units; NaN
     for methods without a state predictor)."""
-    m = result.metrics
-    return [{**{n: a[n] for n in keys}, "seed": a["seed"], "final_return": float(m["return"][i, -1]),
-             "auc": float(np.mean(m["return"][i])), "final_state_mse": float(m["state_mse"][i, -1])}
+    return [{**{n: a[n] for n in keys}, "seed": a["seed"], **agent_scores(result, i)}
             for i, a in enumerate(result.agents)]
 
 

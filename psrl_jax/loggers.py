@@ -14,20 +14,20 @@ from __future__ import annotations
 
 import math
 import os
-import re
 
 import numpy as np
 
 from psrl_jax.config import Config, ConfigError, to_dict
 from psrl_jax.observers import Observer
+from psrl_jax.outputs import agent_scores, dimension_key
 from psrl_jax.run_folder import RunFolder
 
 LOGGERS = {"tensorboard": ("tensorboardX", "psrl-jax[tensorboard]"), "wandb": ("wandb", "psrl-jax[wandb]")}
 
 
-def _scalars(config: Config, metrics: dict, j: int) -> dict[str, float]:
-    """Agent j's evaluation as named scalars (NaN ones, as the MSE of a method without g, left out)."""
-    names = [re.sub(r"[^0-9A-Za-z]+", "_", d) for d in config.make_env(pixels=False).state_names]
+def _scalars(names: list[str], metrics: dict, j: int) -> dict[str, float]:
+    """Agent j's evaluation as named scalars, the state's dimensions by `names` (NaN ones, as the MSE
+    of a method without g, left out)."""
     out = {}
     for key, value in metrics.items():
         v = np.asarray(value[j, -1])
@@ -45,6 +45,7 @@ class _AgentLogger(Observer):
 
     def __init__(self, folder: RunFolder, config: Config, agents: list[dict]):
         self.folder, self.config, self.agents = folder, config, agents
+        self._dimensions = [dimension_key(d) for d in config.make_env(pixels=False).state_names]
         self._offset, self._size = 0, None
 
     def on_group_start(self, group, agents, evals_done):
@@ -53,13 +54,11 @@ class _AgentLogger(Observer):
 
     def on_eval(self, group, evals_done, metrics):
         for j in range(len(metrics["return"])):
-            self.log(self._offset + j, int(metrics["env_steps"][j, -1]), _scalars(self.config, metrics, j))
+            self.log(self._offset + j, int(metrics["env_steps"][j, -1]), _scalars(self._dimensions, metrics, j))
 
     def finals(self, result, i: int) -> dict[str, float]:
-        r = result.metrics["return"][i]
-        finals = {"final_return": float(r[-1]), "auc": float(np.mean(r)),
-                  "final_state_mse": float(result.metrics["state_mse"][i, -1])}
-        return {k: v for k, v in finals.items() if math.isfinite(v)}
+        """Agent i's outputs.agent_scores, the NaN ones left out."""
+        return {k: v for k, v in agent_scores(result, i).items() if math.isfinite(v)}
 
     def log(self, agent: int, env_steps: int, scalars: dict[str, float]) -> None:
         raise NotImplementedError

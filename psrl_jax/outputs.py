@@ -32,6 +32,19 @@ def write_csv(rows: list[dict], fields: list[str], path: Path) -> None:
         w.writerows(rows)
 
 
+def dimension_key(name: str) -> str:
+    """A state dimension's name as a column or tag: "tip - target x" -> "tip_target_x"."""
+    return re.sub(r"[^0-9A-Za-z]+", "_", name)
+
+
+def agent_scores(result: RunResult, i: int) -> dict[str, float]:
+    """Agent i's final_return (its last evaluation's), auc (the mean of its evaluation returns) and
+    final_state_mse (raw units; NaN for methods without a state predictor)."""
+    m = result.metrics
+    return {"final_return": float(m["return"][i, -1]), "auc": float(np.mean(m["return"][i])),
+            "final_state_mse": float(m["state_mse"][i, -1])}
+
+
 def summarise(result: RunResult) -> list[dict]:
     """Final return and state MSE per grid point (k, beta, ...): mean and std over seeds."""
     names = hparam_names(result.agents)
@@ -70,7 +83,7 @@ def write_metrics(folder: RunFolder, config: Config, agents: list[dict], groups:
     missing, in a run not yet finished)."""
     scalar = [k for k, v in groups[0].items() if v.ndim == 2 and k != "env_steps"]
     state_names = config.make_env(pixels=False).state_names
-    dims = [f"state_mse_{re.sub(r'[^0-9A-Za-z]+', '_', d)}" for d in state_names]  # "tip - target x": tip_target_x
+    dims = [f"state_mse_{dimension_key(d)}" for d in state_names]
     names = hparam_names(agents)
 
     def write(path):

@@ -21,6 +21,7 @@ import numpy as np
 from psrl_jax.agents import agent_hparams
 from psrl_jax.config import Config, ConfigError, HParams
 from psrl_jax.methods import METHODS
+from psrl_jax.portable import as_batch
 from psrl_jax.run_folder import RunFolder
 from psrl_jax.trainers import make_trainer
 
@@ -39,14 +40,20 @@ class Policy:
     evals_done: int
 
     def __post_init__(self):
-        act = make_trainer(self.config).policy(self.params, self.hparams, self.env_steps)
-        scale = jnp.asarray(self.config.scale_for(self.env.state_size), jnp.float32)
+        self._policy = make_trainer(self.config).policy
+        self._scale = jnp.asarray(self.config.scale_for(self.env.state_size), jnp.float32)
+        self._jitted = jax.jit(lambda obs, s: self.apply(self.params, obs, s))
 
-        def evaluate(obs, s):  # -> (actions, g(o) in the units of s)
-            action, pred = act(obs, s)
-            return action, pred * scale
-
-        self._policy = jax.jit(evaluate)
+    def apply(self, params, obs, s=None):
+        """The policy as a pure function of its parameters: (params, obs [B, ...], s f32[B, n] or None)
+        -> (actions [B, ...], g(o) f32[B, n] in the units of s). s is read only by agents that act on
+        the true state: a true-state agent's obs is s; without it, zeros stand in."""
+        if not self.method.pixels:
+            s = obs
+        elif s is None:
+            s = jnp.zeros((obs.shape[0], self.env.state_size), jnp.float32)
+        action, pred = self._policy(params, self.hparams, self.env_steps)(obs, s)
+        return action, pred * self._scale
 
     @property
     def method(self):
@@ -65,25 +72,13 @@ class Policy:
             return False
         return bool(self.env_steps / self.config.total_steps < self.hparams.pretrain_frac)  # as methods.phase
 
-    def _batch(self, obs):
-        """-> (a batch of observations, whether `obs` was one observation)."""
-        obs = jnp.asarray(obs)
-        shape = tuple(self.env.observation_space().shape)
-        if obs.shape == shape:
-            return obs[None], True
-        if obs.shape[1:] != shape:
-            raise ValueError(f"observations of {self.config.env} are {shape} (or a batch of them); got {obs.shape}")
-        return obs, False
-
-    def _run(self, obs, true_state):
-        batch, single = self._batch(obs)
-        if self.reads_true_state() and self.method.pixels and true_state is None:
+    def _run(self, obs, true_state, acting: bool = True):
+        batch, single = as_batch(obs, self.env.observation_space().shape, f"observations of {self.config.env}")
+        if acting and self.reads_true_state() and self.method.pixels and true_state is None:
             raise ValueError("this policy-first agent reads the true state until its switch (pretrain_frac): "
                              "pass true_state=")
-        s = batch if not self.method.pixels else (
-            jnp.zeros((len(batch), self.env.state_size), jnp.float32) if true_state is None
-            else jnp.asarray(true_state, jnp.float32).reshape(len(batch), self.env.state_size))
-        action, pred = self._policy(batch, s)
+        s = None if true_state is None else jnp.asarray(true_state, jnp.float32).reshape(len(batch), -1)
+        action, pred = self._jitted(batch, s)
         return (action[0], pred[0]) if single else (action, pred)
 
     def act(self, obs, true_state=None):
@@ -96,7 +91,7 @@ class Policy:
         """g(o) in the units of s (float32[n], or [B, n] for a batch); None for methods without g."""
         if not self.has_state_predictor:
             return None
-        return self._run(obs, None if not self.reads_true_state() else jnp.zeros(self.env.state_size))[1]
+        return self._run(obs, None, acting=False)[1]  # g(o) reads the pixels alone
 
 
 def load_policies(run_dir, agents: list[int]) -> list[Policy]:

@@ -2,7 +2,7 @@
 the run folder, the trainers or the training code (jax.export).
 
     export_policy(load_policy("runs/cartpole", 0), "cartpole-agent-0")   # what psrl-export writes
-    policy = load_exported("cartpole-agent-0")                          # needs jax and numpy alone
+    policy = load_exported("cartpole-agent-0")                          # needs no run folder, no trainers
     policy.act(obs); policy.predict_state(obs); policy.spec["action_space"]
 
 The folder holds params.npz (the network's parameters: no replay buffer, no optimiser state),
@@ -19,27 +19,21 @@ from pathlib import Path
 import jax
 import jax.numpy as jnp
 import numpy as np
+from flax.traverse_util import flatten_dict, unflatten_dict
 
 PARAMS, SPEC = "params.npz", "spec.json"
 FUNCTIONS = ("act", "predict_state")
 
 
-def _flatten(params, prefix="") -> dict[str, np.ndarray]:
-    """Nested dicts of arrays -> {"a/b/c": array}."""
-    if isinstance(params, dict):
-        return {k: v for name, sub in params.items() for k, v in _flatten(sub, f"{prefix}{name}/").items()}
-    return {prefix[:-1]: np.asarray(params)}
-
-
-def _unflatten(flat: dict[str, np.ndarray]) -> dict:
-    tree: dict = {}
-    for path, value in flat.items():
-        *parents, leaf = path.split("/")
-        node = tree
-        for name in parents:
-            node = node.setdefault(name, {})
-        node[leaf] = value
-    return tree
+def as_batch(obs, shape, what: str) -> tuple[jax.Array, bool]:
+    """One observation of `shape` or a batch [B, *shape] of them -> (a batch, whether it was one).
+    ValueError naming `what` (the observations' owner) for any other shape."""
+    obs, shape = jnp.asarray(obs), tuple(shape)
+    if obs.shape == shape:
+        return obs[None], True
+    if obs.shape[1:] != shape:
+        raise ValueError(f"{what} are {shape} (or a batch of them); got {obs.shape}")
+    return obs, False
 
 
 def _action_space(space) -> dict:
@@ -55,21 +49,12 @@ def export_policy(policy, out: str | Path) -> Path:
     it would need s."""
     from psrl_jax import __version__
     from psrl_jax.config import to_dict
-    from psrl_jax.trainers import make_trainer
 
     if policy.reads_true_state() and policy.method.pixels:
         raise ValueError("this policy-first agent acts on the true state until its switch: export it after")
     config, env = policy.config, policy.env
-    act = make_trainer(config).policy
-    scale = jnp.asarray(config.scale_for(env.state_size), jnp.float32)
-    pixels = policy.method.pixels
-
-    def run(params, obs):
-        s = obs if not pixels else jnp.zeros((obs.shape[0], env.state_size), jnp.float32)
-        return act(params, policy.hparams, policy.env_steps)(obs, s)
-
-    functions = {"act": lambda params, obs: run(params, obs)[0],
-                 "predict_state": lambda params, obs: run(params, obs)[1] * scale}
+    functions = {"act": lambda params, obs: policy.apply(params, obs)[0],
+                 "predict_state": lambda params, obs: policy.apply(params, obs)[1]}
     space = env.observation_space()
     batch = jax.export.symbolic_shape("batch")[0]
     obs = jax.ShapeDtypeStruct((batch, *space.shape), jnp.dtype(space.dtype))
@@ -80,7 +65,7 @@ def export_policy(policy, out: str | Path) -> Path:
         if name == "predict_state" and not policy.has_state_predictor:
             continue
         (out / f"{name}.jaxexport").write_bytes(jax.export.export(jax.jit(fn))(params, obs).serialize())
-    np.savez(out / PARAMS, **_flatten(jax.device_get(policy.params)))
+    np.savez(out / PARAMS, **flatten_dict(jax.device_get(policy.params), sep="/"))
     spec = {"env": config.env, "method": config.method, "algo": config.algo,
             "observation": {"shape": list(space.shape), "dtype": str(jnp.dtype(space.dtype))},
             "action_space": _action_space(env.action_space()), "state_names": list(env.state_names),
@@ -101,17 +86,14 @@ class ExportedPolicy:
             raise ValueError(f"{folder} holds no exported policy (no {', '.join(missing)}): write one with psrl-export")
         self.spec = json.loads((folder / SPEC).read_text())
         with np.load(folder / PARAMS) as data:
-            self.params = jax.tree.map(jnp.asarray, _unflatten({k: data[k] for k in data.files}))
+            self.params = jax.tree.map(jnp.asarray, unflatten_dict({k: data[k] for k in data.files}, sep="/"))
         self._functions = {name: jax.export.deserialize(bytearray((folder / f"{name}.jaxexport").read_bytes()))
                            for name in FUNCTIONS if (folder / f"{name}.jaxexport").is_file()}
 
     def _call(self, name: str, obs):
         obs = jnp.asarray(obs, self.spec["observation"]["dtype"])
-        shape = tuple(self.spec["observation"]["shape"])
-        single = obs.shape == shape
-        if not single and obs.shape[1:] != shape:
-            raise ValueError(f"observations are {shape} (or a batch of them); got {obs.shape}")
-        out = self._functions[name].call(self.params, obs[None] if single else obs)
+        batch, single = as_batch(obs, self.spec["observation"]["shape"], "observations")
+        out = self._functions[name].call(self.params, batch)
         return out[0] if single else out
 
     def act(self, obs):

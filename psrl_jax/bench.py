@@ -59,6 +59,11 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv=None) -> int:
     a = build_parser().parse_args(argv)
+    with cli.compile_cache(a) as cache:
+        return _bench(a, cache)
+
+
+def _bench(a, cache: str) -> int:
     try:
         check_env(a.env)
         if a.seeds < 1 or a.memory_factor <= 0 or a.top < 0:
@@ -74,7 +79,7 @@ def main(argv=None) -> int:
         return 2
     device = jax.devices()[0].device_kind
     print(f"{a.what} on {device}: {config.env} / {config.method} / {config.algo}, {config.total_steps:,} env steps "
-          "per agent; compiling...", flush=True)
+          f"per agent; {cache}; compiling...", flush=True)
     if a.what == "scaling":
         r = scaling(config, grid, a.seeds)
         print(_line("seeds alone", r["base"]))

@@ -55,6 +55,29 @@ def save(path: str | Path, tree) -> Path:
     return path
 
 
+def contents(path: str | Path) -> dict[str, int]:
+    """Every file of the checkpoint folder `path`, by its name relative to `path` -> its size in bytes:
+    what a whole checkpoint holds, kept beside it (run_folder.py) to tell a whole one from a damaged one."""
+    path = Path(path)
+    return {str(f.relative_to(path)): f.stat().st_size for f in sorted(path.rglob("*")) if f.is_file()}
+
+
+def damage(path: str | Path, listed: dict[str, int]) -> str | None:
+    """How the checkpoint folder `path` differs from `listed` (its `contents` when it was written): the
+    first file missing or of another size, as a phrase; None where it holds every listed file whole.
+    Checked before orbax reads it, which answers a missing file with pages of errors."""
+    path = Path(path)
+    if not path.is_dir():
+        return "is missing"
+    for name, size in listed.items():
+        f = path / name
+        if not f.is_file():
+            return f"is damaged: its file {name} is missing"
+        if f.stat().st_size != size:
+            return f"is damaged: its file {name} has {f.stat().st_size} bytes, not the {size} written"
+    return None
+
+
 class Incompatible(Exception):
     """A checkpoint whose tree differs from the one this version of psrl-jax builds."""
 

@@ -3,12 +3,13 @@
 from __future__ import annotations
 
 import argparse
+import contextlib
 import sys
 import time
 from pathlib import Path
 
 import psrl_jax
-from psrl_jax import checkpoint, envs, runner
+from psrl_jax import checkpoint, compilation_cache, envs, runner
 from psrl_jax.config import Config, ConfigError, check_env, config_from_flags, describe_keys, parse_overrides
 from psrl_jax.errors import Interrupted, RunFailed
 from psrl_jax.loggers import LOGGERS, make_loggers
@@ -43,7 +44,19 @@ def parser(prog: str, description: str, **options) -> argparse.ArgumentParser:
     """An argparse parser of a psrl-jax command line, with --version."""
     p = argparse.ArgumentParser(prog=prog, description=description, **options)
     p.add_argument("--version", action="version", version=f"psrl-jax {psrl_jax.__version__}")
+    p.add_argument("--no-compile-cache", action="store_true",
+                   help=f"compile every program afresh: keep none in the compilation cache (default "
+                        f"{compilation_cache.default_folder()}; ${compilation_cache.ENV_VAR}=off or a folder)")
     return p
+
+
+@contextlib.contextmanager
+def compile_cache(a):
+    """The compilation cache of a command's parsed flags, active while the block runs; yields the
+    line that says where it is (the plan prints it)."""
+    folder = compilation_cache.chosen_folder(a.no_compile_cache)
+    with compilation_cache.keep_compiled(folder):
+        yield compilation_cache.describe(folder)
 
 
 def training_parser(prog: str, description: str) -> argparse.ArgumentParser:
@@ -139,7 +152,7 @@ def run_for_shell(config: Config, agents: list[dict], folder: RunFolder, progres
     """runner.run_agents with a progress bar, `observer` and the loggers named in `log` -> (result, None),
     or (None, exit code) once the reason the run stopped is printed: 130 on a signal (with the `--resume`
     line of `command`) or a Ctrl-C that aborts, 3 on a RunFailed, 2 on a checkpoint this version cannot
-    resume."""
+    resume, a broken file or a folder in use."""
     bar = ProgressBar(config.num_evals, progress)
     out = folder.path
     try:
@@ -157,7 +170,7 @@ def run_for_shell(config: Config, agents: list[dict], folder: RunFolder, progres
     except RunFailed as e:
         print(f"\nerror: {e}", file=sys.stderr)
         return None, 3
-    except checkpoint.Incompatible as e:
+    except (checkpoint.Incompatible, ConfigError) as e:  # ConfigError: a broken file, a folder in use
         print(f"error: {e}", file=sys.stderr)
         return None, 2
     return None, 130

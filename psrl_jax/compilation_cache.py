@@ -1,26 +1,59 @@
-"""JAX's persistent compilation cache, kept in a folder while a block runs."""
+"""JAX's persistent compilation cache, on by default for every command: a rerun of the same command
+on the same machine and jax loads its compiled programs instead of compiling them again."""
 
 from __future__ import annotations
 
 import contextlib
+import os
 from pathlib import Path
 
 import jax
 from jax.experimental.compilation_cache import compilation_cache
 
+ENV_VAR = "PSRL_JAX_COMPILE_CACHE"  # "off" (or 0, false, no) turns the cache off; a path moves it
+_OFF = ("off", "0", "false", "no", "")
+MIN_COMPILE_S = 0.1  # programs that compile faster than this are not kept
+
+
+def default_folder() -> Path:
+    """The user's cache folder: $XDG_CACHE_HOME/psrl-jax/xla, or ~/.cache/psrl-jax/xla."""
+    base = os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache"
+    return Path(base) / "psrl-jax" / "xla"
+
+
+def chosen_folder(off: bool = False) -> Path | None:
+    """Where a command keeps its compiled programs: a cache the user set for JAX
+    (JAX_COMPILATION_CACHE_DIR, jax.config) wins; then None if `off` (--no-compile-cache) or
+    $PSRL_JAX_COMPILE_CACHE says off; then the folder $PSRL_JAX_COMPILE_CACHE names; then default_folder()."""
+    if jax.config.jax_compilation_cache_dir:
+        return Path(jax.config.jax_compilation_cache_dir)
+    value = os.environ.get(ENV_VAR)
+    if off or (value is not None and value.strip().lower() in _OFF):
+        return None
+    return Path(value).expanduser() if value else default_folder()
+
+
+def describe(folder: Path | None) -> str:
+    """One line for a command's plan: where compiled programs are kept, and how to turn that off."""
+    if folder is None:
+        return "compiled programs are not kept (the compilation cache is off)"
+    return (f"compiled programs are kept in {folder} (off: --no-compile-cache or {ENV_VAR}=off)")
+
 
 @contextlib.contextmanager
-def keep_compiled(folder: str | Path):
-    """While active, compiled programs are kept in `folder`, so that a rerun on the same machine and
-    jax (resuming an interrupted run) loads them instead of compiling again. A cache the user chose
-    (JAX_COMPILATION_CACHE_DIR, jax.config) wins and is left as it is."""
-    if jax.config.jax_compilation_cache_dir:
+def keep_compiled(folder: str | Path | None):
+    """While active, compiled programs are kept in `folder` (None: nowhere) and loaded from it. A cache
+    the user set for JAX wins and is left as it is, with its own settings."""
+    if folder is None or jax.config.jax_compilation_cache_dir:
         yield
         return
+    before = jax.config.jax_persistent_cache_min_compile_time_secs
+    jax.config.update("jax_persistent_cache_min_compile_time_secs", min(before, MIN_COMPILE_S))
     compilation_cache.set_cache_dir(str(folder))
     compilation_cache.reset_cache()  # the cache is set up at the first compile: again, with the folder
     try:
         yield
     finally:
         jax.config.update("jax_compilation_cache_dir", None)
+        jax.config.update("jax_persistent_cache_min_compile_time_secs", before)
         compilation_cache.reset_cache()

@@ -19,16 +19,14 @@ import yaml
 from flax import struct
 
 from psrl_jax import envs  # envs know nothing of training; the config asks their registry and builds its env
+from psrl_jax.errors import BrokenFile, ConfigError  # ConfigError: a bad value, its message names the key
+from psrl_jax.files import read_yaml
 from psrl_jax.methods import METHODS
 
 ALGOS = ("ddqn", "ppo")
 # The paper's algorithm per env: DDQN where actions are few, PPO where they are continuous.
 DEFAULT_ALGO = {"cartpole": "ddqn", "acrobot": "ddqn", "mountaincar": "ddqn",
                 "pendulum": "ppo", "cartpole-continuous": "ppo", "reacher": "ppo"}
-
-
-class ConfigError(ValueError):
-    """A bad configuration value; the message names the key and the allowed values."""
 
 
 def _field(default, low=None, high=None, choices=None, doc=""):
@@ -164,22 +162,21 @@ def _coerce(key: str, value: Any) -> Any:
     return value
 
 
-def load_yaml(path) -> dict:
+def load_yaml(path, fix: str = "") -> dict:
     """A config file's keys and values (path: a file, or a committed config of psrl_jax.configs).
-    ConfigError for a file that is missing, not YAML, or not a mapping."""
+    errors.BrokenFile, naming the file, for one that is missing, not YAML, not a mapping, or holds a
+    key this version does not know or a value of another type; `fix` says what to do then."""
     path = path if isinstance(path, Traversable) else Path(path)
+    name = f"config file {str(path)!r}"
     if not path.is_file():
-        raise ConfigError(f"config file {str(path)!r} not found")
+        raise BrokenFile(name, "not found", fix)
+    values = read_yaml(path, fix, name)
     try:
-        data = yaml.safe_load(path.read_text()) or {}
-    except yaml.YAMLError as e:
-        where = getattr(e, "problem_mark", None)
-        at = f" at line {where.line + 1}, column {where.column + 1}" if where else ""
-        raise ConfigError(f"config file {str(path)!r} is not valid YAML{at}: "
-                          f"{getattr(e, 'problem', None) or str(e).splitlines()[0]}") from None
-    if not isinstance(data, dict):
-        raise ConfigError(f"config file {str(path)!r} must hold a mapping of keys to values")
-    return data
+        for key, value in values.items():
+            _coerce(str(key), value)
+    except ConfigError as e:
+        raise BrokenFile(name, f"is not a valid config: {e}", fix) from None
+    return values
 
 
 def parse_overrides(items: list[str]) -> dict:

@@ -1,7 +1,28 @@
-"""Why a run stopped: the exceptions of the runner and its planning, each with a message that says
-what to do."""
+"""The exceptions psrl-jax raises on purpose, each with a message that says what to do: bad input
+(a config value, a broken file, a folder in use), and why a run stopped.
+
+This module imports nothing of psrl-jax, so that every layer can raise them; config.py gives
+ConfigError its usual name, psrl_jax.config.ConfigError."""
 
 from __future__ import annotations
+
+
+class ConfigError(ValueError):
+    """Bad input, found before anything is compiled; the message names the key (or file) and what is
+    allowed. The command lines print it as one line and exit with code 2."""
+
+
+class BrokenFile(ConfigError):
+    """A file psrl-jax reads that is missing, cut short, edited or of another version's schema; the
+    message names the file, what is wrong and what to do (files.read)."""
+
+    def __init__(self, name: str, problem: str, fix: str = ""):
+        super().__init__(f"{name} {problem}" + (f"; {fix}" if fix else ""))
+        self.name, self.problem, self.fix = name, problem, fix
+
+
+class FolderInUse(ConfigError):
+    """Another process trains into the run folder (its lock: folder_lock.py)."""
 
 
 class Interrupted(Exception):

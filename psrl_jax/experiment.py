@@ -21,6 +21,9 @@ KS = (0, 1, 2, 4)
 FRACS = (0.5, 0.25, 0.1)
 PROBE_EPISODES = 32  # episodes per agent to fit the probe on, and as many held out to score it
 PROBE_SEED = 1  # picks the probe's episodes
+EXPLAIN_EPISODES = 32  # episodes per agent for psrl_jax.explain's trees: half fit them, half score them
+EXPLAIN_DEPTH = 3  # the distilled tree's largest depth (depths 1 to 8 are scored as well)
+EXPLAIN_SEED = 2  # picks the explanation's episodes
 SEEDS = 8  # seeds per method and grid point, unless asked otherwise
 # config keys that may differ within an experiment: when a run is saved (runner.run_agents), and
 # whether its kernels sum in a fixed order (programs.compiler_options), never what it computes

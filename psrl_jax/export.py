@@ -28,6 +28,11 @@ def build_parser():
 
 def main(argv=None) -> int:
     a = build_parser().parse_args(argv)
+    with cli.compile_cache(a):
+        return _export(a)
+
+
+def _export(a) -> int:
     try:
         policy = load_policy(a.run, a.agent)
         out = Path(a.out) if a.out else Path(a.run) / f"export-agent-{a.agent:03d}"

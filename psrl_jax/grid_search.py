@@ -26,7 +26,7 @@ from psrl_jax.config import FIELDS, Config, ConfigError, HParams, config_from_fl
 from psrl_jax.jaxpr_use import used_inputs
 from psrl_jax.observers import Observer, Observers, RunResult
 from psrl_jax.outputs import agent_scores, write_csv
-from psrl_jax.run_folder import RunFolder, write_text
+from psrl_jax.run_folder import RunFolder, write_atomic, write_text
 from psrl_jax.trainers import make_trainer
 
 
@@ -134,7 +134,7 @@ class SweepWriter(Observer):
                   list(rows[0]), self.folder.sweep_table_file)
         best = ranking[0]
         title = f"{self.config.env}: {self.config.method} ({self.config.algo}), {best['seeds']} seed(s)"
-        plots.sweep_figure(self.grid, ranking, self.folder.sweep_plot_file, title)
+        write_atomic(self.folder.sweep_plot_file, lambda path: plots.sweep_figure(self.grid, ranking, path, title))
         header = (f"# best point of the sweep in {self.folder.path}: {point_label({n: best[n] for n in keys})}, "
                   f"final return {best['return_mean']:.1f} +- {best['return_std']:.1f} over {best['seeds']} seed(s)\n")
         resolved = yaml.safe_dump(to_dict(best_config(self.config, ranking, keys)), sort_keys=False)

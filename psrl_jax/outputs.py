@@ -25,11 +25,14 @@ TIMING = ("compile_s", "run_s", "env_steps_per_s", "checkpoint_s", "device")  # 
 
 
 def write_csv(rows: list[dict], fields: list[str], path: Path) -> None:
-    """One CSV row per dict of `rows`, columns `fields`."""
-    with open(path, "w", newline="") as f:
-        w = csv.DictWriter(f, fieldnames=fields)
-        w.writeheader()
-        w.writerows(rows)
+    """One CSV row per dict of `rows`, columns `fields` (written whole or not at all: files.write_atomic)."""
+    def write(partial):
+        with open(partial, "w", newline="") as f:
+            w = csv.DictWriter(f, fieldnames=fields)
+            w.writeheader()
+            w.writerows(rows)
+
+    write_atomic(Path(path), write)
 
 
 def dimension_key(name: str) -> str:
@@ -150,9 +153,10 @@ class RunFolderWriter(Observer):
     def on_done(self, result):
         if jax.process_index() != 0:
             return
+        reopened = result.steps_run == 0 and self.folder.is_finished()  # a finished run opened again: keep its timing
+        kept = self.folder.read_summary() if reopened else {}  # read first: a broken one stops before any write
         if not self._whole:
             self._write([result.metrics])
         info = summary_info(self.config, result, summarise(result))
-        if result.steps_run == 0 and self.folder.is_finished():  # a finished run opened again: keep its timing
-            info.update({k: v for k, v in self.folder.read_summary().items() if k in TIMING})
+        info.update({k: v for k, v in kept.items() if k in TIMING})
         self.folder.write_summary(info)

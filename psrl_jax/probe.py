@@ -28,6 +28,11 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv=None) -> int:
     a = build_parser().parse_args(argv)
+    with cli.compile_cache(a):
+        return _probe(a)
+
+
+def _probe(a) -> int:
     try:
         result = probe_report(a.run, a.agent, a.episodes, a.seed, a.out)
     except ConfigError as e:

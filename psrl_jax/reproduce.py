@@ -24,8 +24,6 @@ report by `psrl_jax.report`):
     out/report.md                   the paper's claims env by env, each with our numbers and
                                     a verdict computed from them
     out/timing.json                 wall, compile and run time per cell and per env
-    out/xla-cache/                  the compiled programs, which a rerun on the same machine loads
-                                    (compilation_cache.keep_compiled; safe to delete)
 Figures and rows cover every env folder under out, not only the envs of this invocation.
 `--merge DIR ...` trains nothing: it copies the finished cells of other results folders into out
 (reproduction.merge), then writes the figures, table and report of everything there.
@@ -40,7 +38,6 @@ import time
 import jax
 
 from psrl_jax import cli, reproduction
-from psrl_jax.compilation_cache import keep_compiled
 from psrl_jax.config import ConfigError, check_env, parse_overrides
 from psrl_jax.errors import Interrupted
 from psrl_jax.experiment import CELLS, ENVS, SEEDS
@@ -70,6 +67,11 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv=None) -> int:
     a = build_parser().parse_args(argv)
+    with cli.compile_cache(a) as cache:
+        return _reproduce(a, cache)
+
+
+def _reproduce(a, cache: str) -> int:
     names = [e.strip() for e in a.envs.split(",") if e.strip()]
     try:
         for name in names or [a.envs]:
@@ -94,8 +96,8 @@ def main(argv=None) -> int:
             print(reproduction.format_cells(reproduction.experiment_cells(names, seeds, a.out, overrides, cells), a.out))
             return 0
         else:
-            with keep_compiled(ResultsFolder(a.out).compile_cache):
-                reproduction.run_experiment(names, seeds, a.out, overrides, cells, not a.no_progress)
+            print(cache, flush=True)
+            reproduction.run_experiment(names, seeds, a.out, overrides, cells, not a.no_progress)
             done = f"{len(names)} env(s) in {time.perf_counter() - t0:.0f} s"
     except ConfigError as e:
         print(f"error: {e}", file=sys.stderr)
@@ -110,7 +112,11 @@ def main(argv=None) -> int:
     if jax.process_index() != 0:  # one process of a multi-host run writes the files
         return 0
     results = ResultsFolder(a.out)
-    written = write_results(a.out)
+    try:
+        written = write_results(a.out)
+    except ConfigError as e:  # a cell's file that does not read (files.BrokenFile): one line
+        print(f"error: {e}", file=sys.stderr)
+        return 2
     print(f"{done}; wrote {a.out}/: " + ", ".join(str(p.relative_to(a.out)) for p in [results.timing_file, *written]))
     failed = [(env, cell) for env, e in results.load_timing()["envs"].items()
               for cell, t in e["cells"].items() if t["status"] == "failed"]

@@ -1,6 +1,7 @@
 """Running the paper's experiments (experiment.py) into a results folder: every cell of every env,
 resumable, each cell compiled while the one before it trains; the probe of each env's psrl cell for
-Table 1; and the merge of results folders run in parts.
+Table 1, and its explanation (explanation.py: policy maps, distilled trees); and the merge of results
+folders run in parts.
 
     run_experiment(["cartpole", "pendulum"], seeds=4, out="results/")   # then report.write_results
 """
@@ -15,11 +16,12 @@ import time
 from pathlib import Path
 from typing import Callable
 
-from psrl_jax import memory, programs as compiled, runner, state_probe
+from psrl_jax import explanation, memory, programs as compiled, runner, state_probe
 from psrl_jax.agents import agent_grid
 from psrl_jax.config import Config, ConfigError, to_dict
 from psrl_jax.errors import RunFailed
-from psrl_jax.experiment import CELLS, ENVS, HOW_RUN, PROBE_EPISODES, PROBE_SEED, Cell, cells
+from psrl_jax.experiment import (CELLS, ENVS, EXPLAIN_DEPTH, EXPLAIN_EPISODES, EXPLAIN_SEED, HOW_RUN, PROBE_EPISODES,
+                                 PROBE_SEED, Cell, cells)
 from psrl_jax.observers import Observer, ProgressBar, RunResult
 from psrl_jax.outputs import format_summary, summarise
 from psrl_jax.run_folder import ResultsFolder, RunFolder
@@ -89,6 +91,14 @@ def probe_env(results: ResultsFolder, env: str) -> None:
     folder.write_probe({"episodes": PROBE_EPISODES, "seed": PROBE_SEED, "agents": rows})
 
 
+def explain_env(results: ResultsFolder, env: str) -> None:
+    """Explain the psrl cell's K = 0 agents (PSRL-0 and E2E-(0+n)) into <env>/psrl/explain/: policy maps,
+    sensitivity, and trees of depth up to EXPLAIN_DEPTH (and 1 to 8) distilled from each and run as the policy."""
+    folder = results.cell(env, "psrl")
+    k0 = [i for i, a in enumerate(folder.read_agents()) if a["k"] == 0]
+    explanation.explain_run(folder.path, k0, EXPLAIN_EPISODES, depth=EXPLAIN_DEPTH, seed=EXPLAIN_SEED)
+
+
 def check_cells(names: list[str]) -> None:
     """ConfigError for a name that is no cell's."""
     for name in names:
@@ -144,11 +154,11 @@ def run_experiment(env_names: list[str], seeds: int, out: str | Path, overrides:
                    cell_names: list[str] | None = None, progress: bool = True,
                    log: Callable[[str], None] | None = None) -> dict:
     """Train every cell of every env (skipping finished ones), or those named in `cell_names`, then
-    probe each env's psrl cell once it has finished (once); each cell after the first compiles while
-    the one before it trains. -> the timing, also in timing.json. Every cell is planned and its folder
-    checked before anything compiles (ConfigError). A cell that fails (non-finite values, too little
-    memory) is recorded as failed and the others go on; errors.Interrupted stops the run, and a rerun
-    continues it. progress: a progress bar per cell; log(line) tells of each step (default: printed)."""
+    probe and explain each env's psrl cell once it has finished (once; explaining needs its checkpoints);
+    each cell after the first compiles while the one before it trains. -> the timing, also in
+    timing.json. Every cell is planned and its folder checked before anything compiles (ConfigError).
+    A cell that fails (non-finite values, too little memory) is recorded as failed and the others go
+    on; errors.Interrupted stops the run, and a rerun continues it. progress: a progress bar per cell; log(line) tells of each step (default: printed)."""
     log = log or (lambda line: print(line, flush=True))
     results = ResultsFolder(out)
     plans = experiment_cells(env_names, seeds, out, overrides, cell_names)
@@ -197,6 +207,12 @@ def run_experiment(env_names: list[str], seeds: int, out: str | Path, overrides:
             t0 = time.perf_counter()
             probe_env(results, env)
             entry["probe_s"] = time.perf_counter() - t0
+            results.save_timing(timing)
+        if psrl.is_finished() and psrl.has_checkpoint() and explanation.read_explanation(psrl.path) is None:
+            log(f"{env}: policy maps, sensitivity and depth-{EXPLAIN_DEPTH} trees of PSRL-0 and E2E-(0+n)...")
+            t0 = time.perf_counter()
+            explain_env(results, env)
+            entry["explain_s"] = time.perf_counter() - t0
             results.save_timing(timing)
     return timing
 
@@ -260,8 +276,9 @@ def merge(sources: list[str | Path], out: str | Path, env_names=ENVS, cell_names
         entry = timing["envs"].setdefault(env, {"cells": {}})
         if cell in theirs.get("cells", {}):
             entry["cells"][cell] = theirs["cells"][cell]
-        if cell == "psrl" and "probe_s" in theirs:
-            entry["probe_s"] = theirs["probe_s"]
+        for step in ("probe_s", "explain_s"):
+            if cell == "psrl" and step in theirs:
+                entry[step] = theirs[step]
     results.save_timing(timing)
     return names
 

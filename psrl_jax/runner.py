@@ -12,6 +12,7 @@ to an observer, and resumed later with exactly the results of an uninterrupted r
 
 from __future__ import annotations
 
+import contextlib
 import gc
 import os
 import signal
@@ -68,12 +69,22 @@ def run_agents(config: Config, agents: list[dict], out: str | Path | RunFolder |
     host (observers.Observer).
     programs: `programs.compile_for(config, agents, out, chunk)`, compiled earlier; used while the
     groups are of its size (compile_s is then the time it took there).
+    While it runs, the folder is locked (RunFolder.lock): another process that trains into it gets
+    errors.FolderInUse. Every checkpoint of the folder is checked before anything trains
+    (errors.BrokenFile for one that is damaged or disagrees with the run).
     The group size is planned from an estimate; when XLA finds a group too big for the device after
     all (its compiled program holds more than the state), groups of half the size are tried, as long
     as no checkpoint has fixed the plan and `chunk` was not given. The programs hold no host
     callback, so JAX's persistent cache can keep them.
     """
     folder = out if isinstance(out, RunFolder) or out is None else RunFolder(out)
+    with folder.lock() if folder is not None else contextlib.nullcontext():  # one process trains into a folder
+        return _run_agents(config, agents, folder, observer, chunk, programs, checkpoint_every)
+
+
+def _run_agents(config: Config, agents: list[dict], folder: RunFolder | None, observer: Observer | None,
+                chunk: int | None, programs: compiled.Programs | None, checkpoint_every: int | None) -> RunResult:
+    """run_agents, once the folder is locked."""
     if folder is not None:
         if not folder.holds_run():
             folder.write_spec(config, agents, chunk)
@@ -135,6 +146,9 @@ class _GroupRun:
 
     def all(self, agents: list[dict]) -> RunResult:
         groups = [agents[i: i + self.size] for i in range(0, len(agents), self.size)]
+        if self.folder is not None:  # a broken checkpoint of any group stops the run before one trains
+            for g in range(len(groups)):
+                self.folder.group(g).latest(self.size, self.config.num_evals)
         like = compiled.state_shapes(self.config, self.trainer, self.size, self.mesh)
         done_groups, state = [], None
         with _StopOnSignal() as stop:
@@ -159,8 +173,10 @@ class _GroupRun:
         padded = group + [group[-1]] * (self.size - n)  # one compiled program for every group
         keys, hparams = compiled.group_inputs(config, padded, self.mesh)
         saves = self.folder.group(g) if self.folder is not None else None
-        restored = saves.load(like) if saves is not None else None
+        restored = saves.load(like, config.num_evals) if saves is not None else None
         state, metrics, start = restored if restored else (None, {}, 0)
+        if restored:
+            saves.remove_others(start)  # what a kill left beside the checkpoint
         if self.programs is None and start < config.num_evals:
             self.programs = compiled.compile_programs(config, self.trainer, self.size)
         if restored is None:

@@ -43,6 +43,11 @@ def build_parser():
 
 def main(argv=None) -> int:
     a = build_parser().parse_args(argv)
+    with cli.compile_cache(a) as cache:
+        return _sweep(a, cache)
+
+
+def _sweep(a, cache: str) -> int:
     try:
         check_loggers(a.log)
         if a.resume:
@@ -67,6 +72,7 @@ def main(argv=None) -> int:
             chunk = a.chunk
             if a.dry_run:
                 print(memory.plan_text(config, agents, chunk))
+                print(cache)
                 return 0
             folder = RunFolder(a.out or cli.default_out(f"sweep-{config.env}"))
             grid_search.start_folder(folder, config, grid, agents, chunk)
@@ -77,7 +83,7 @@ def main(argv=None) -> int:
     seeds = len({agent["seed"] for agent in agents})
     print(f"{'resuming' if a.resume else 'sweeping'} {', '.join(keys)}: {len(agents) // seeds} grid point(s) x "
           f"{seeds} seed(s) = {len(agents)} agent(s) on {config.env} with {config.method} "
-          f"({config.algo}), {config.total_steps:,} env steps each; compiling...", flush=True)
+          f"({config.algo}), {config.total_steps:,} env steps each; {cache}; compiling...", flush=True)
     result, code = cli.run_for_shell(config, agents, folder, not a.no_progress, chunk, COMMAND,
                                      grid_search.SweepWriter(folder, config, grid), a.log)
     if code is not None:

@@ -32,6 +32,11 @@ def build_parser():
 
 def main(argv=None) -> int:
     a = build_parser().parse_args(argv)
+    with cli.compile_cache(a) as cache:
+        return _train(a, cache)
+
+
+def _train(a, cache: str) -> int:
     try:
         check_loggers(a.log)
         if a.resume:
@@ -46,6 +51,7 @@ def main(argv=None) -> int:
             chunk = a.chunk
             if a.dry_run:
                 print(memory.plan_text(config, agents, chunk))
+                print(cache)
                 source = a.config or f"the committed config of {config.env}"
                 print(f"config from {source}, --set and the flags; the keys that differ from the defaults:\n"
                       + yaml.safe_dump(non_default(config), sort_keys=False, default_flow_style=None).rstrip())
@@ -57,7 +63,7 @@ def main(argv=None) -> int:
         print(f"error: {e}", file=sys.stderr)
         return 2
     print(f"{'resuming' if a.resume else 'training'} {len(agents)} agent(s) on {config.env} with {config.method} "
-          f"({config.algo}), {config.total_steps:,} env steps each; compiling...", flush=True)
+          f"({config.algo}), {config.total_steps:,} env steps each; {cache}; compiling...", flush=True)
     result, code = cli.run_for_shell(config, agents, folder, not a.no_progress, chunk, COMMAND, log=a.log)
     if code is not None:
         return code

@@ -32,6 +32,11 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv=None) -> int:
     a = build_parser().parse_args(argv)
+    with cli.compile_cache(a):
+        return _watch(a)
+
+
+def _watch(a) -> int:
     try:
         if a.scale < 1:
             raise ConfigError(f"--scale must be >= 1; got {a.scale}")

@@ -47,6 +47,11 @@ def train_agents(config, grid=None, seeds=1, base_seed=0, **options):
 _CACHE: list[str] = []
 
 
+def pytest_addoption(parser):
+    parser.addoption("--all-kills", action="store_true",
+                     help="test_reliability.py: all 20 kills of the kill series (by default a handful)")
+
+
 def pytest_configure(config):
     # pytest-xdist's workers inherit the controller's environment: they share its cache and flags
     if "PSRL_JAX_TEST_CACHE" not in os.environ:

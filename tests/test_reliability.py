@@ -1,26 +1,28 @@
-"""Checkpoint and resume after a real signal, determinism, non-finite guards, memory chunks."""
+"""Checkpoint and resume after a real signal and after SIGKILL at any instant, the run folder's lock,
+determinism, non-finite guards, memory chunks."""
 
 from __future__ import annotations
 
 import json
 import os
+import re
+import shutil
 import signal
+import socket
 import subprocess
 import sys
 import time
 from pathlib import Path
 
 import jax
-import jax.numpy as jnp
 import numpy as np
 import pytest
-from jax.experimental.compilation_cache import compilation_cache
+import orbax.checkpoint as ocp
 
 from conftest import TINY_DDQN, TINY_DDQN_LONG, TINY_PPO, sets, train_agents
 
 from psrl_jax import checkpoint, cli, memory, outputs, programs, run_folder, runner, train
 from psrl_jax.agents import agent_grid
-from psrl_jax.compilation_cache import keep_compiled
 from psrl_jax.config import make_config
 from psrl_jax.errors import MemoryTooSmall
 from psrl_jax.observers import Observer
@@ -31,12 +33,12 @@ TINY = {**TINY_DDQN, "total_steps": 96}
 ROOT = Path(__file__).resolve().parent.parent
 
 
-def _final_metrics(out: Path, evals: int):
-    with np.load(out / "checkpoint" / "group-000" / f"evals-{evals:04d}.npz") as data:
+def _final_metrics(out: Path, evals: int, group: int = 0):
+    with np.load(out / "checkpoint" / f"group-{group:03d}" / f"evals-{evals:04d}.npz") as data:
         return {k: data[k] for k in data.files}
 
 
-def test_a_run_killed_half_way_and_resumed_ends_with_the_uninterrupted_metrics(tmp_path):
+def test_a_run_killed_half_way_and_resumed_ends_with_the_uninterrupted_metrics(tmp_path, capsys):
     args = ["--env", "cartpole", "--seeds", "2", "--no-progress", *sets(TINY_DDQN_LONG)]
     interrupted = tmp_path / "interrupted"
     env = {**os.environ, "PYTHONPATH": str(ROOT), "XLA_PYTHON_CLIENT_PREALLOCATE": "false"}
@@ -46,6 +48,12 @@ def test_a_run_killed_half_way_and_resumed_ends_with_the_uninterrupted_metrics(t
     deadline = time.time() + 240
     while not progress.exists() and child.poll() is None and time.time() < deadline:
         time.sleep(0.02)
+    spec = {name: (interrupted / name).read_bytes() for name in ("run.json", "config.yaml")}
+    assert train.main(["--resume", str(interrupted), "--no-progress"]) == 2  # the run is alive: both refused
+    assert train.main([*args, "--out", str(interrupted)]) == 2
+    in_use = f"error: {interrupted} is in use by process {child.pid} on {socket.gethostname()} ("
+    assert [line[:len(in_use)] for line in capsys.readouterr().err.splitlines()] == [in_use, in_use]
+    assert spec == {name: (interrupted / name).read_bytes() for name in spec}  # and wrote nothing
     child.send_signal(signal.SIGTERM)
     _, err = child.communicate(timeout=120)
     assert child.returncode == 130, err  # stopped by the signal, not finished
@@ -72,6 +80,148 @@ def test_a_run_killed_half_way_and_resumed_ends_with_the_uninterrupted_metrics(t
     assert json.loads((interrupted / "summary.json").read_text()) == summary  # the timing of the run is kept
     steps = resumed["env_steps"].astype(np.int64)  # [agents, evals]: the speed counts only what the resume ran
     np.testing.assert_allclose(summary["env_steps_per_s"] * summary["run_s"], (steps[:, -1] - steps[:, done - 1]).sum())
+
+
+# The kill series: one tiny run of two groups (3 agents in groups of 2, the second padded), each group
+# checkpointed at 2 of its 4 evaluations. Run once whole, it counts the instants it meets: each
+# evaluation segment's results fetched (compute), each orbax write under way (write), each rename into
+# the run folder (an atomic write's last step, orbax's too) and each removal from it (old checkpoints,
+# the lock). Then a child process runs it and kills itself with SIGKILL at one of them; continued as a
+# user would continue it, the run must end with the files of the run that was not killed.
+KILLED = {**TINY_DDQN, "num_evals": 4, "checkpoint_every": 2}
+KILL_ARGS = ["--env", "cartpole", "--method", "true-state", "--seeds", "3", "--chunk", "2", "--no-progress",
+             *sets(KILLED)]  # true-state: the cheapest programs to trace, with every file a pixel run has
+KILLS, KILLS_IN_CI = 20, 3  # --all-kills (conftest.py) runs all 20
+TESTS = Path(__file__).resolve().parent
+
+
+def _instants(out: Path, at: str, met: list[str]) -> list:
+    """Note each instant of a run into `out` in `met` (its kind), and SIGKILL this process at the one
+    named `at` ("KIND#N": the N-th of that kind). -> the (owner, name, original) to put back."""
+    out = os.path.realpath(out)
+
+    def instant(kind):
+        met.append(kind)
+        if f"{kind}#{met.count(kind)}" == at:
+            os.kill(os.getpid(), signal.SIGKILL)
+
+    def name(path):  # a path in the run folder, as its kind names it (orbax's temporary names without their time)
+        path = os.path.realpath(path)
+        return re.sub(r"tmp-[0-9]+", "tmp", path[len(out) + 1:]) if path.startswith(out + os.sep) else None
+
+    def hook(owner, attr, kind, path_arg=None):
+        real = getattr(owner, attr)
+
+        def hooked(*a, **k):
+            if path_arg is None or name(a[path_arg]):
+                instant(kind if path_arg is None else f"{kind} {name(a[path_arg])}")
+            return real(*a, **k)
+
+        setattr(owner, attr, hooked)
+        return owner, attr, real
+
+    return [hook(programs, "fetch", "compute"), hook(ocp.StandardCheckpointer, "wait_until_finished", "write"),
+            *(hook(owner, attr, "rename", 1) for owner, attr in ((os, "replace"), (os, "rename"))),
+            *(hook(owner, attr, "remove", 0) for owner, attr in ((shutil, "rmtree"), (Path, "unlink")))]
+
+
+def killed_child(argv: list[str]) -> None:
+    """The child process of a kill: train KILL_ARGS into argv[0], killed at the instant argv[1]."""
+    _instants(Path(argv[0]), argv[1], [])
+    sys.exit(train.main([*KILL_ARGS, "--out", argv[0]]))
+
+
+def _kill_child(out: Path, at: str) -> subprocess.CompletedProcess:
+    env = {**os.environ, "PYTHONPATH": str(ROOT), "XLA_PYTHON_CLIENT_PREALLOCATE": "false"}
+    script = f"import sys; sys.path.insert(0, {str(TESTS)!r}); import test_reliability as t; t.killed_child(sys.argv[1:])"
+    return subprocess.run([sys.executable, "-c", script, str(out), at], cwd=ROOT, env=env, capture_output=True,
+                          text=True, timeout=600)
+
+
+def spread(met: list[str], n: int) -> list[str]:
+    """n instants of a run's `met` ones, as KIND#N, spread over its four kinds and, within each kind,
+    over the run (the middle of n equal parts of its instants), in the order they come."""
+    labelled = [f"{kind}#{met[: i + 1].count(kind)}" for i, kind in enumerate(met)]
+    kinds = ("compute", "write", "rename", "remove")
+    chosen = []
+    for j, kind in enumerate(kinds):
+        of_kind = [label for label in labelled if label.split(" ")[0].split("#")[0] == kind]
+        count = n // len(kinds) + (j < n % len(kinds))
+        chosen += [of_kind[int((c + 0.5) * len(of_kind) / count)] for c in range(count)]
+    return sorted(chosen, key=labelled.index)
+
+
+@pytest.fixture(scope="module")
+def uninterrupted(tmp_path_factory):
+    """-> (the run folder of the run not killed, the instants it met)."""
+    out, met = tmp_path_factory.mktemp("kills") / "uninterrupted", []
+    hooked = _instants(out, "", met)
+    try:
+        assert train.main([*KILL_ARGS, "--out", str(out)]) == 0
+    finally:
+        for owner, attr, real in hooked:
+            setattr(owner, attr, real)
+    return out, met
+
+
+def pytest_generate_tests(metafunc):
+    """The kills of the series: KILLS_IN_CI of them, or with --all-kills all KILLS."""
+    if "kill" in metafunc.fixturenames:
+        metafunc.parametrize("kill", range(KILLS if metafunc.config.getoption("--all-kills") else KILLS_IN_CI))
+
+
+def _files(folder: Path) -> list[str]:
+    """A run folder's files and folders, but for the insides of its orbax checkpoints (named at random)."""
+    return sorted(str(p.relative_to(folder)) for p in folder.rglob("*") if len(p.relative_to(folder).parts) <= 3)
+
+
+def test_a_run_killed_at_any_instant_and_resumed_ends_with_the_uninterrupted_metrics(uninterrupted, kill, tmp_path,
+                                                                                      capsys, pytestconfig):
+    """Kill `kill` of the series (spread), then --resume: metrics.csv row for row, the checkpoints' metrics
+    bit for bit and the folder's files as the run not killed left them."""
+    reference, met = uninterrupted
+    assert len(met) >= 2 * KILLS and len(set(spread(met, KILLS))) == KILLS  # enough instants to spread over
+    at = spread(met, KILLS if pytestconfig.getoption("--all-kills") else KILLS_IN_CI)[kill]
+    out = tmp_path / "killed"
+    child = _kill_child(out, at)
+    assert child.returncode == -signal.SIGKILL, f"{at}: {child.stderr[-3000:]}"
+    stale = (out / "lock.json").exists()
+    if (out / "run.json").is_file():
+        assert train.main(["--resume", str(out), "--no-progress"]) == 0, at
+    else:  # killed before the run was written: there is nothing to resume, and the command starts it again
+        assert train.main(["--resume", str(out), "--no-progress"]) == 2
+        assert train.main([*KILL_ARGS, "--out", str(out)]) == 0, at
+    err = capsys.readouterr().err
+    assert ("which is gone (killed?): its lock is taken over" in err) == stale, err
+    assert (out / "metrics.csv").read_text() == (reference / "metrics.csv").read_text(), at  # row for row
+    for g in (0, 1):
+        resumed, whole = (_final_metrics(folder, 4, g) for folder in (out, reference))
+        for name in whole:
+            np.testing.assert_array_equal(resumed[name], whole[name], err_msg=f"{at}: {name}")
+    assert _files(out) == _files(reference), at  # nothing left over of the killed writes
+
+
+def test_a_stale_lock_is_taken_over_and_one_of_another_host_refused(uninterrupted, tmp_path, capsys):
+    """A lock file whose process is gone (here one that has exited) is taken over with a warning; one
+    naming another host, whose processes cannot be seen from here, is refused in one line."""
+    out = tmp_path / "run"
+    shutil.copytree(uninterrupted[0], out)
+    gone = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"], capture_output=True, text=True)
+    holder = {"pid": int(gone.stdout), "host": socket.gethostname(), "since": "2026-12-24 09:00:00",
+              "command": "/usr/bin/psrl-train --env cartpole"}
+    (out / "lock.json").write_text(json.dumps(holder))
+    assert train.main(["--resume", str(out), "--no-progress"]) == 0
+    err = capsys.readouterr().err
+    assert (f"warning: {out / 'lock.json'} names process {holder['pid']} on {holder['host']} (psrl-train, since "
+            "2026-12-24 09:00:00), which is gone (killed?): its lock is taken over\n") in err
+    assert not (out / "lock.json").exists()  # and given back at the end
+    (out / "lock.json").write_text(json.dumps({**holder, "host": "elsewhere"}))
+    before = {p: p.read_bytes() for p in out.rglob("*") if p.is_file()}
+    assert train.main(["--resume", str(out), "--no-progress"]) == 2
+    assert re.fullmatch(rf"error: {re.escape(str(out))} is in use by process {holder['pid']} on elsewhere "
+                        rf"\(psrl-train, since 2026-12-24 09:00:00\); wait for it to end, then try again; if that "
+                        rf"process has ended, delete {re.escape(str(out / 'lock.json'))}\n", capsys.readouterr().err)
+    assert before == {p: p.read_bytes() for p in out.rglob("*") if p.is_file()}
 
 
 def test_a_ctrl_c_that_aborts_ends_in_one_line_that_says_what_is_kept(tmp_path, monkeypatch, capsys):
@@ -269,34 +419,3 @@ def test_a_checkpoint_of_another_tree_is_refused_naming_what_differs(tmp_path):
     with pytest.raises(checkpoint.Incompatible, match=r"another version.*buffer.*frames.*without --resume"):
         checkpoint.restore(tmp_path / "old", like)
     np.testing.assert_array_equal(checkpoint.restore(tmp_path / "old", {"params": np.zeros(3), "buffer": {"experience": np.ones(2)}})["params"], np.zeros(3))
-
-
-def test_keep_compiled_loads_a_program_compiled_before_and_leaves_a_chosen_cache_alone(tmp_path):
-    """The reproduction's cache: a program compiled inside keep_compiled is written to its folder,
-    and compiled again (JAX's in-memory caches cleared, as in a new process) is loaded from there.
-    The suite's own cache (conftest.py, as a user's JAX_COMPILATION_CACHE_DIR) wins."""
-    chosen = jax.config.jax_compilation_cache_dir
-    hits = []
-    jax.monitoring.register_event_listener(
-        lambda event, **_: hits.append(event) if event == "/jax/compilation_cache/cache_hits" else None)
-
-    def program(x):
-        return jnp.cos(x) * 7.25 + jnp.arange(13.0)
-
-    with keep_compiled(tmp_path / "kept"):  # a cache is chosen: nothing changes
-        assert jax.config.jax_compilation_cache_dir == chosen
-    assert not (tmp_path / "kept").exists()
-    jax.config.update("jax_compilation_cache_dir", None)  # as a user who chose none
-    compilation_cache.reset_cache()
-    try:
-        with keep_compiled(tmp_path / "kept"):
-            jax.jit(program).lower(1.0).compile()
-            written = list((tmp_path / "kept").glob("jit_program-*"))
-            assert len(written) == 1 and not hits
-            jax.clear_caches()
-            jax.jit(program).lower(1.0).compile()
-            assert len(hits) == 1
-        assert jax.config.jax_compilation_cache_dir is None
-    finally:
-        jax.config.update("jax_compilation_cache_dir", chosen)
-        compilation_cache.reset_cache()

@@ -1,5 +1,8 @@
-"""Agents sharded over several devices (4 CPU devices forced by XLA_FLAGS in a child process)
-give the metrics of the same agents on one device, agent for agent."""
+"""Agents sharded over several devices (4 CPU devices forced by XLA_FLAGS in a child process) train as
+the same agents on one device: agent for agent, the first evaluation's metrics agree to float rounding,
+and the env steps and epsilon of every evaluation exactly. Later evaluations are not compared: the
+products of a group batched otherwise round otherwise, and training amplifies it (measured in
+docs/training.md#several-gpus-and-hosts)."""
 
 from __future__ import annotations
 
@@ -40,4 +43,6 @@ def test_sharded_runs_equal_the_unsharded_run(tmp_path):
     with np.load(path) as sharded:
         assert int(sharded["groups"]) == 2 and int(sharded["chunk"]) == 4
         for name, value in reference.metrics.items():
-            np.testing.assert_allclose(sharded[name], value, rtol=1e-5, atol=1e-6, err_msg=name)
+            np.testing.assert_allclose(sharded[name][:, 0], value[:, 0], rtol=1e-5, atol=1e-6, err_msg=name)
+        for name in ("env_steps", "epsilon"):  # the schedules, which no rounding reaches
+            np.testing.assert_array_equal(sharded[name], reference.metrics[name], err_msg=name)

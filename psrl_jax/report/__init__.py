@@ -5,6 +5,7 @@ claims beside our numbers with a verdict computed from them.
     read.py      the cells' curves and probe rows          figures.py   Figures 2-5
     table1.py    Table 1, and g per dimension of s          claims.py    the paper's claims as checks
     verdicts.py  each check computed from the numbers      markdown.py  report.md
+    distilled.py the psrl cell's distilled trees (explain), a table of report.md
 """
 
 from __future__ import annotations

@@ -1,5 +1,5 @@
 """report.md: how many of the paper's claims agree, then env by env our numbers and each claim with its
-verdict, Table 1, and the timing."""
+verdict, Table 1 with the distilled policies, and the timing."""
 
 from __future__ import annotations
 
@@ -8,6 +8,7 @@ import numpy as np
 from psrl_jax.config import DEFAULT_ALGO
 from psrl_jax.experiment import ENVS, TITLES
 from psrl_jax.report.claims import paper_claims
+from psrl_jax.report.distilled import distilled_section
 from psrl_jax.report.table1 import pm, table1_markdown
 from psrl_jax.report.verdicts import verdict
 
@@ -82,6 +83,7 @@ def report(data: dict[str, dict], table: list[dict], timing: dict) -> str:
                 text.append(f"| {claim.text} | {numbers} | {result} |")
             text.append("")
     text.append("## Table 1\n\n" + (table1_markdown(table) if table else "Not run.\n"))
+    text.append(distilled_section(data))
     text.append("## Timing\n\nWall time of each cell (the invocations that trained it), compile and training "
                 "time from its summary; a compile marked ahead ran while the cell before it trained. Each env's "
                 "'all' row names the card its psrl cell ran on.\n\n| env | cell | status | agents | compile s | run s | wall s |\n"
@@ -93,6 +95,8 @@ def report(data: dict[str, dict], table: list[dict], timing: dict) -> str:
                         f"{' (ahead)' if t.get('compiled_ahead') else ''} | "
                         f"{t.get('run_s', float('nan')):.1f} | {t['wall_s']:.1f} |")
         text.append(f"| {env} | probe | | | | | {entry.get('probe_s', 0.0):.1f} |")
+        if "explain_s" in entry:
+            text.append(f"| {env} | explain | | | | | {entry['explain_s']:.1f} |")
         device = (data.get(env) or {}).get("device") or ""  # envs may have run on different cards
         text.append(f"| **{env}** | **all** | {device} | | | | **{entry['wall_s']:.1f}** |")
     text.append(f"| **all envs** | | | | | | **{sum(e['wall_s'] for e in timing['envs'].values()):.1f}** |")

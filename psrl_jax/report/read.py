@@ -3,12 +3,12 @@ probe's Table 1 rows."""
 
 from __future__ import annotations
 
-import csv
 from collections import defaultdict
 
 import numpy as np
 
 from psrl_jax.experiment import CELLS, method_label
+from psrl_jax.explanation import read_explanation
 from psrl_jax.run_folder import ResultsFolder, RunFolder
 
 
@@ -16,9 +16,8 @@ def read_cell(folder: RunFolder, cell: str) -> dict[str, dict]:
     """A finished cell's learning curves from its metrics.csv, by method label:
     label -> {"seeds": [S], "env_steps": f64[E], "return": f64[S, E], "state_mse": f64[S, E]}."""
     by_agent = defaultdict(list)
-    with open(folder.metrics_file, newline="") as f:
-        for row in csv.DictReader(f):
-            by_agent[int(row["agent"])].append(row)
+    for row in folder.read_metrics():
+        by_agent[int(row["agent"])].append(row)
     curves = {}
     for _, rows in sorted(by_agent.items()):
         rows.sort(key=lambda r: int(r["eval"]))
@@ -33,8 +32,10 @@ def read_cell(folder: RunFolder, cell: str) -> dict[str, dict]:
 
 def read_env(results: ResultsFolder, env: str) -> dict:
     """Everything written for one env: {"env", "algo", "total_steps", "device", "curves": label ->
-    read_cell's curve (finished cells only), "probe": the psrl cell's probe rows or None}."""
-    data = {"env": env, "curves": {}, "probe": None, "algo": None, "total_steps": None, "device": None}
+    read_cell's curve (finished cells only), "probe": the psrl cell's probe rows or None, "explain":
+    its explain.json rows (explanation.py) or None}."""
+    data = {"env": env, "curves": {}, "probe": None, "explain": None, "algo": None, "total_steps": None,
+            "device": None}
     for cell in CELLS:
         folder = results.cell(env, cell)
         if not folder.is_finished():
@@ -46,4 +47,7 @@ def read_env(results: ResultsFolder, env: str) -> dict:
     psrl = results.cell(env, "psrl")
     if psrl.holds_probe():
         data["probe"] = psrl.read_probe()["agents"]
+    explained = read_explanation(psrl.path)
+    if explained:
+        data["explain"] = explained["agents"]
     return data

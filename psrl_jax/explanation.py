@@ -19,7 +19,6 @@ policy-map-<a>-<b>.png (and .npz: its grid and decisions), sensitivity.png, rule
 from __future__ import annotations
 
 import functools
-import json
 import re
 from pathlib import Path
 from typing import NamedTuple
@@ -32,6 +31,7 @@ from psrl_jax.agents import point_label
 from psrl_jax.config import Config, ConfigError
 from psrl_jax.decision_tree import Tree, tree_json, tree_rules
 from psrl_jax.distillation import distil, make_tree_rollout, tree_nodes
+from psrl_jax.files import read_json
 from psrl_jax.evaluate import make_trace
 from psrl_jax.methods import METHODS
 from psrl_jax.policy import Policy, load_policies
@@ -59,9 +59,10 @@ def explain_dir(run_dir: str | Path) -> Path:
 
 
 def read_explanation(run_dir: str | Path) -> dict | None:
-    """The explain.json that explain_run wrote into RUN/explain/, or None."""
+    """The explain.json that explain_run wrote into RUN/explain/, or None; errors.BrokenFile, in one
+    line, for one cut short or not a mapping (files.read_json)."""
     path = explain_dir(run_dir) / EXPLAIN_FILE
-    return json.loads(path.read_text()) if path.is_file() else None
+    return read_json(path, {"agents": list}, f"delete {path.parent} and explain the run again") if path.is_file() else None
 
 
 def within(tree_return: float, agent_return: float) -> bool:

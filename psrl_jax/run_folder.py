@@ -501,7 +501,6 @@ class ResultsFolder:
         self.table1_dims_csv = self.path / "table1_dims.csv"
         self.table1_md = self.path / "table1.md"
         self.report_file = self.path / "report.md"
-        self.compile_cache = self.path / "xla-cache"
 
     def cell(self, env: str, cell: str) -> RunFolder:
         return RunFolder(self.path / env / cell)

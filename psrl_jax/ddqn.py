@@ -137,14 +137,16 @@ def make_train(config: Config, progress=None):
         """Fill the buffer with random actions (epsilon = 1) before learning starts."""
         return jax.lax.scan(lambda t, _: env_step(t, hp, 1.0, phase(hp, t.env_steps)), ts, None, sizes["prefill_iters"])[0]
 
-    def policy(params, hp, env_steps):
-        ph = phase(hp, env_steps)
-
+    def act_on(params, hp, state_input):
         def greedy(obs, s):
-            out = net.apply(params, obs, hp.k, s, ph.state_input)
+            out = net.apply(params, obs, hp.k, s, state_input)
             return jnp.argmax(out["q"], -1), out["state"]
 
         return greedy
 
+    def policy(params, hp, env_steps):
+        return act_on(params, hp, phase(hp, env_steps).state_input)
+
     episodes = make_evaluate(env, config.eval_envs, scale, method.bottleneck)
-    return make_loop(init, update, sizes["updates_per_eval"], policy, episodes, config.num_evals, progress, prefill)
+    return make_loop(init, update, sizes["updates_per_eval"], policy, episodes, config.num_evals, progress, prefill,
+                     act_on=act_on if method.pretrain == "policy" else None)

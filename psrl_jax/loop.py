@@ -41,7 +41,8 @@ class Trainer(NamedTuple):
 
 
 def make_loop(init: Callable, update: Callable, updates_per_eval: int, policy: Callable, episodes: Callable,
-              num_evals: int, progress: Callable | None = None, prefill: Callable | None = None) -> Trainer:
+              num_evals: int, progress: Callable | None = None, prefill: Callable | None = None,
+              act_on: Callable | None = None) -> Trainer:
     """Build the Trainer from an algorithm's pieces.
 
     init(key, hparams) -> TrainState (Trainer.fresh); prefill as Trainer.prefill (default: none);
@@ -53,7 +54,16 @@ def make_loop(init: Callable, update: Callable, updates_per_eval: int, policy: C
     after evaluation i (once per agent under vmap), through `jax.debug.callback`: for a whole
     training run as one program. The runner passes none and reports between its calls, since
     JAX's persistent cache keeps no program with a host callback.
+    act_on(params, hparams, state_input) -> act, for policy-first (whose policy reads s while it
+    pretrains): its evaluations score pi~ on g(o) throughout, and on s beside it ("return_on_s",
+    the same episodes), so that its return is always that of acting from pixels.
     """
+
+    def evaluate(params, hparams, env_steps, key):
+        if act_on is None:
+            return episodes(policy(params, hparams, env_steps), key)
+        on_s = episodes(act_on(params, hparams, True), key)["return"]
+        return {**episodes(act_on(params, hparams, False), key), "return_on_s": on_s}
 
     def init_state(key, hparams):
         k_init, k_eval = jax.random.split(key)
@@ -68,8 +78,7 @@ def make_loop(init: Callable, update: Callable, updates_per_eval: int, policy: C
     def run(state, hparams, start, count: int):
         def body(state, i):
             state, train_metrics = segment(state, hparams)
-            act = policy(state.params, hparams, state.env_steps)
-            metrics = {**episodes(act, jax.random.fold_in(state.eval_key, i)),
+            metrics = {**evaluate(state.params, hparams, state.env_steps, jax.random.fold_in(state.eval_key, i)),
                        **train_metrics, "env_steps": state.env_steps}
             if progress is not None:
                 jax.debug.callback(progress, i, metrics)

@@ -122,14 +122,16 @@ def make_train(config: Config, progress=None):
                           env_state=env_state, obs=obs, buffer=None, key=key, env_steps=jnp.int32(0),
                           updates=jnp.int32(0), episode_return=jnp.zeros(E))
 
-    def policy(params, hp, env_steps):
-        ph = phase(hp, env_steps)
-
+    def act_on(params, hp, state_input):
         def mode(obs, s):
-            out = net.apply(params, obs, hp.k, s, ph.state_input)
+            out = net.apply(params, obs, hp.k, s, state_input)
             return to_env(distributions.mode(out["actor"], discrete)), out["state"]
 
         return mode
 
+    def policy(params, hp, env_steps):
+        return act_on(params, hp, phase(hp, env_steps).state_input)
+
     episodes = make_evaluate(env, config.eval_envs, scale, method.bottleneck)
-    return make_loop(init, update, sizes["updates_per_eval"], policy, episodes, config.num_evals, progress)
+    return make_loop(init, update, sizes["updates_per_eval"], policy, episodes, config.num_evals, progress,
+                     act_on=act_on if method.pretrain == "policy" else None)

@@ -517,10 +517,11 @@ class ResultsFolder:
                          "the times of the cells trained before)")
 
     def save_timing(self, timing: dict) -> None:
-        """timing.json, with each env's wall time in all: the sum of its cells' and its probe's."""
+        """timing.json, with each env's wall time in all: the sum of its cells', its probe's and its explanation's."""
         if not _writes():
             return
         for entry in timing["envs"].values():
-            entry["wall_s"] = sum(c.get("wall_s") or 0.0 for c in entry["cells"].values()) + entry.get("probe_s", 0.0)
+            entry["wall_s"] = (sum(c.get("wall_s") or 0.0 for c in entry["cells"].values())
+                               + entry.get("probe_s", 0.0) + entry.get("explain_s", 0.0))
         self.path.mkdir(parents=True, exist_ok=True)
         write_json(self.timing_file, timing)

@@ -13,6 +13,7 @@ from conftest import TINY_DDQN, TINY_PPO, sets
 
 from psrl_jax import train
 from psrl_jax.config import HParams, make_config
+from psrl_jax.evaluate import make_evaluate
 from psrl_jax.methods import METHODS, phase
 from psrl_jax.trainers import make_trainer
 
@@ -65,6 +66,27 @@ def test_the_pretrained_part_stays_frozen_after_the_switch(env, method, tiny):
     else:  # pi~ (the heads) learns on s first, then is frozen while g learns to feed it
         assert _same(t0, t1) and not _same(h0, h1)
         assert _same(h2, h4) and not _same(t2, t4)
+
+
+@pytest.mark.parametrize("env,tiny", [("cartpole", TINY_DDQN), ("pendulum", TINY_PPO)])
+def test_policy_first_is_scored_acting_from_pixels_while_it_pretrains(env, tiny):
+    """Its "return" is pi~ on g(o) even while its acting policy reads s; the acting policy's is
+    "return_on_s", on the same episodes. Each is checked against the acting policy of the same
+    parameters evaluated before the switch (reads s) and after it (reads g)."""
+    config = make_config(env, overrides={**tiny, "method": "policy-first", "num_evals": 2})
+    trainer = make_trainer(config)
+    pre, post = (HParams.from_config(config, pretrain_frac=f) for f in (1.0, 0.0))
+    state, m = jax.jit(trainer.run, static_argnums=3)(jax.jit(trainer.init)(jax.random.key(0), pre), pre, 0, 1)
+    env_ = config.make_env(True)
+    evaluate = make_evaluate(env_, config.eval_envs, config.scale_for(env_.state_size), True)
+    key = jax.random.fold_in(state.eval_key, 0)
+    on_s, on_g = (evaluate(trainer.policy(state.params, hp, state.env_steps), key)["return"] for hp in (pre, post))
+    assert abs(float(on_s) - float(on_g)) > 1e-2 * abs(float(on_g))  # the two inputs act differently
+    # other programs than the training's: on Pendulum's 200 continuous steps they part in the 5th digit
+    assert float(m["return_on_s"][0]) == pytest.approx(float(on_s), rel=1e-3)
+    assert float(m["return"][0]) == pytest.approx(float(on_g), rel=1e-3)
+    psrl = make_trainer(make_config(env, overrides={**tiny, "num_evals": 2}))
+    assert "return_on_s" not in jax.eval_shape(lambda: psrl.run(psrl.init(jax.random.key(0), pre), pre, 0, 1))[1]
 
 
 @pytest.mark.parametrize("env,method,extra,tiny", [

@@ -23,7 +23,8 @@ from conftest import TINY_DDQN, sets
 from psrl_jax import checkpoint, experiment, report, reproduce, runner, state_probe
 from psrl_jax.agents import agent_hparams
 from psrl_jax.config import DEFAULT_ALGO, make_config
-from psrl_jax.report.claims import Claim, paper_claims
+from psrl_jax.report import statistics
+from psrl_jax.report.claims import RETURN_RANGE, Claim, paper_claims
 from psrl_jax.report.markdown import report as report_markdown
 from psrl_jax.report.verdicts import verdict
 from psrl_jax.run_folder import RunFolder
@@ -66,7 +67,8 @@ def test_every_output_is_written(grid):
     assert not (out / "figures" / "fig3_ppo.png").exists()  # no PPO env ran
     timing = json.loads((out / "timing.json").read_text())["envs"]["cartpole"]
     assert list(timing["cells"]) == CELLS and all(c["status"] == "trained" for c in timing["cells"].values())
-    assert timing["wall_s"] == pytest.approx(sum(c["wall_s"] for c in timing["cells"].values()) + timing["probe_s"])
+    assert timing["wall_s"] == pytest.approx(sum(c["wall_s"] for c in timing["cells"].values()) + timing["probe_s"]
+                                            + timing["explain_s"])
     # Table 1 holds the mean and std over seeds of the probe's per-agent numbers
     (row,) = list(csv.DictReader(open(out / "table1.csv")))
     agents = json.loads((out / "cartpole" / "psrl" / "probe.json").read_text())["agents"]
@@ -95,19 +97,23 @@ def test_every_output_is_written(grid):
     report = (out / "report.md").read_text()
     assert [h for h in re.findall(r"^## (.+?)(?: \(|$)", report, re.M)] == \
         ["Summary"] + [experiment.TITLES[e] for e in experiment.ENVS] + ["Table 1", "Timing"]
-    verdicts = re.findall(r"\| (agrees|does not agree|no signal|not run) \|$", report, re.M)
+    verdict = r"\| (agrees|does not agree|inconclusive|no signal|not run) \|$"
     claims = [c for env in experiment.ENVS for part in paper_claims(env, DEFAULT_ALGO[env]).values()
               for c in part]
-    assert len(verdicts) == len(claims)  # every claim of every env has its verdict
+    assert len(re.findall(verdict, report, re.M)) == len(claims)  # every claim of every env has its verdict
     acrobot = report.split("## Acrobot")[1].split("## CartPole")[0]
-    assert "Not run." in acrobot and set(re.findall(r"\| (agrees|does not agree|no signal|not run) \|", acrobot)) == {"not run"}
-    # the summary counts the verdicts of each env's tables
-    summary = dict(re.findall(r"^\| (Acrobot|CartPole) \|.* \| ([^|]+) \|$", report.split("## Acrobot")[0], re.M))
-    assert summary["Acrobot"] == "0 of 12 (12 not run)" and len(re.findall(r"not run \|$", acrobot, re.M)) == 12
-    verdict = r"\| (agrees|does not agree|no signal|not run) \|$"
+    assert "Not run." in acrobot and set(re.findall(verdict, acrobot, re.M)) == {"not run"}
+    # the two summaries count the verdicts of each env's tables: the paper's claims, the project's targets
+    paper, targets = report.split("## Acrobot")[0].split("**Across envs**")[0].split("**The project's targets**")
+    row = r"^\| (Acrobot|CartPole) \|.* \| ([^|]+) \|$"
+    paper, targets = dict(re.findall(row, paper, re.M)), dict(re.findall(row, targets, re.M))
+    assert (paper["Acrobot"], targets["Acrobot"]) == ("0 of 8 (8 not run)", "0 of 4 (4 not run)")
+    assert len(re.findall(r"not run \|$", acrobot, re.M)) == 12
     cartpole = re.findall(verdict, report.split("## CartPole (")[1].split("## ")[0], re.M)
     assert cartpole and "not run" not in cartpole
-    assert summary["CartPole"].startswith(f"{cartpole.count('agrees')} of {len(cartpole)}")
+    agreed = [int(re.match(r"(\d+) of", part)[1]) for part in (paper["CartPole"], targets["CartPole"])]
+    assert sum(agreed) == cartpole.count("agrees")
+    assert "| PSRL-0 | 1 | 2 |" in report  # across envs: one env ran, two seeds
     solved = re.search(r"PSRL-0 solves CartPole-v1 .*\| PSRL-0 final return ([\d.]+) \+- [\d.]+ \| (.+) \|", report)
     assert float(solved[1]) < 475 and solved[2] == "does not agree"  # 160 env steps: far from solved
     device = json.loads((out / "cartpole" / "psrl" / "summary.json").read_text())["device"]
@@ -241,7 +247,8 @@ def test_the_scores_per_dimension_against_a_hand_computation():
 
 def test_verdicts_follow_the_numbers():
     def curves(**returns):
-        return {"curves": {m: {"return": np.array(r, float)} for m, r in returns.items()}, "probe": None}
+        return {"env": "cartpole", "curves": {m: {"return": np.array(r, float)} for m, r in returns.items()},
+                "probe": None}
 
     claim = Claim("x", [("better", "PSRL-0", "E2E")])
     assert verdict(claim, curves(**{"PSRL-0": [[5, 9], [6, 10]], "E2E": [[1, 2], [2, 3]]}))[0] == "agrees"
@@ -254,6 +261,77 @@ def test_verdicts_follow_the_numbers():
     flat = curves(**{"E2E": [[-200, -200], [-200, -200]], "true-state": [[-200, -200], [-200, -200]]})
     assert verdict(comparable, flat) == ("no signal", "AUC E2E -200 +- 0 vs true-state -200 +- 0: "
                                                                 "every evaluation -200")  # neither learned
+    # CartPole's margin is 47.7: equal within it, apart beyond it, or too few seeds to tell
+    assert verdict(comparable, curves(**{"E2E": [[405], [415]], "true-state": [[410], [420]]}))[0] == "agrees"
+    assert verdict(comparable, curves(**{"E2E": [[300], [302]], "true-state": [[400], [402]]}))[0] == "does not agree"
+    assert verdict(comparable, curves(**{"E2E": [[100], [500]], "true-state": [[120], [480]]}))[0] == "inconclusive"
+    no_gain = Claim("x", [("not_better", "PSRL-1", "PSRL-0")])
+    assert verdict(no_gain, curves(**{"PSRL-1": [[100], [102]], "PSRL-0": [[300], [302]]}))[0] == "agrees"
+    assert verdict(no_gain, curves(**{"PSRL-1": [[400], [402]], "PSRL-0": [[300], [302]]}))[0] == "does not agree"
+
+
+def test_two_stage_methods_are_scored_after_their_switch():
+    """Evaluations at 25, 50, 75 and 100 of 100 env steps, the switch at 50%: the two after it count."""
+    steps = np.array([25.0, 50.0, 75.0, 100.0])
+    data = {"env": "cartpole", "total_steps": 100, "probe": None, "curves": {
+        "PSRL-0": {"return": np.array([[100, 200, 400, 500], [110, 210, 410, 500]], float), "env_steps": steps},
+        "policy-first 50%": {"return": np.array([[400, 480, 300, 350], [410, 490, 310, 360]], float),
+                             "env_steps": steps, "switch": 0.5}}}
+    holds, numbers = verdict(Claim("x", [("better", "PSRL-0", "policy-first 50%")]), data)
+    assert holds == "agrees"  # over all four the pretraining on s would lift policy-first above
+    assert "after the switch at 50%: AUC PSRL-0 452.5 +- 2.5 vs policy-first 50% 330 +- 5" in numbers
+    assert "final 500 +- 0 vs 355 +- 5" in numbers
+
+
+def test_the_equivalence_test_against_a_hand_computation():
+    """x = 1..4, y = 2..5: difference -1, standard error sqrt(2 * 5/12) = 0.9129, Welch's 6 degrees of
+    freedom; t(0.95, 6) = 1.943 (a t table) puts the 90% interval at -1 +- 1.774 = (-2.774, 0.774)."""
+    x, y = np.arange(1.0, 5.0), np.arange(2.0, 6.0)
+    diff, se, df = statistics.welch(x, y)
+    assert (diff, se, df) == pytest.approx((-1.0, 0.91287, 6.0), rel=1e-4)
+    assert statistics.difference_bounds(x, y) == pytest.approx((-2.774, 0.774), abs=1e-3)
+    assert statistics.equivalence(x, y, 3.0) == "equal"
+    assert statistics.equivalence(x, y, 2.0) == "inconclusive"  # -2.774 is outside, and -1 is within 2 se
+    assert statistics.equivalence(x, y, 1.0, one_sided=True) == "equal"  # x has no advantage of 1 or more
+    assert statistics.equivalence(x + 10, y, 1.0) == "differ"
+
+
+def test_the_interquartile_mean_and_its_interval():
+    assert statistics.iqm(np.arange(1.0, 9.0)) == pytest.approx(4.5)  # the mean of 3, 4, 5, 6
+    assert statistics.iqm_interval([np.full(8, 3.0)]) == (3.0, 3.0, 3.0)
+    runs = [np.arange(8.0), np.arange(8.0) + 100]  # two envs: each resample keeps 8 seeds of each
+    middle, low, high = statistics.iqm_interval(runs)
+    assert middle == pytest.approx(statistics.iqm(np.concatenate(runs))) and low <= middle <= high
+    assert 4 <= low and high <= 103  # the middle half always holds values of both envs
+
+
+@pytest.mark.parametrize("env", [e for e in experiment.ENVS if e != "reacher"])  # MJX compiles for 36 s on CPU
+def test_the_return_range_starts_at_a_random_policys_return(env):
+    """The low end of each env's return range against 256 episodes of uniformly random actions, stepped
+    here in a plain scan of the env's own reset and step (Reacher's passes too, more slowly)."""
+    episode_env = make_config(env).make_env(pixels=False)
+    space, steps = episode_env.action_space(), int(episode_env.default_params.max_steps_in_episode)
+
+    def episode(key):
+        k_reset, k_run = jax.random.split(key)
+        obs, state = episode_env.reset(k_reset)
+
+        def step(carry, k):
+            state, alive, total = carry
+            k_act, k_env = jax.random.split(k)
+            if hasattr(space, "n"):
+                action = jax.random.randint(k_act, (), 0, space.n)
+            else:
+                action = jax.random.uniform(k_act, space.shape, minval=space.low, maxval=space.high)
+            _, state, reward, terminated, truncated, _ = episode_env.step(k_env, state, action)
+            return (state, alive * (1 - (terminated | truncated)), total + alive * reward), None
+
+        return jax.lax.scan(step, (state, 1.0, 0.0), jax.random.split(k_run, steps))[0][2]
+
+    returns = np.asarray(jax.jit(jax.vmap(episode))(jax.random.split(jax.random.key(7), 256)))
+    low, high = RETURN_RANGE[env]
+    assert returns.max() <= high
+    assert abs(returns.mean() - low) <= 4 * returns.std() / 16 + 0.5
 
 
 def test_table1_verdicts_follow_the_numbers():

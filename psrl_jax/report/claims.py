@@ -1,5 +1,5 @@
-"""The paper's claims, env by env and section (its Results section and Table 1), as checks on our
-numbers (verdicts.py computes them)."""
+"""The paper's claims, env by env and section (its Results section and Table 1), and the project's own
+targets beside them, as checks on our numbers (verdicts.py computes them)."""
 
 from __future__ import annotations
 
@@ -10,12 +10,24 @@ from psrl_jax.experiment import FRACS, KS, asym_label
 from psrl_jax.report.table1 import PAPER_TABLE1
 
 SOLVED = {"acrobot": -100.0, "cartpole": 475.0}  # Gym's reward thresholds of Acrobot-v1 and CartPole-v1
+# (low, high) of an env's returns: a uniformly random policy's mean return (1,000 episodes of this
+# project's envs) and the largest return an episode can have. Claims of equality allow a tenth of it.
+RETURN_RANGE = {"acrobot": (-499.0, 0.0), "cartpole": (22.8, 500.0), "mountaincar": (-200.0, 0.0),
+                "pendulum": (-1238.0, 0.0), "cartpole-continuous": (28.7, 500.0), "reacher": (-42.9, 0.0)}
+EQUIVALENCE_MARGIN = 0.1  # of the return range
+
+
+def margin(env: str) -> float:
+    """How far apart two returns of `env` may be for a claim of equality to hold."""
+    low, high = RETURN_RANGE[env]
+    return EQUIVALENCE_MARGIN * (high - low)
 
 
 class Claim(NamedTuple):
     text: str  # the paper's words
     checks: list  # (relation, a, b): relation of method labels (or a number) that the claim needs
     any_of: bool = False  # one check suffices (else all must hold)
+    target: bool = False  # the project's own target, not a claim of the paper
 
 
 def paper_claims(env: str, algo: str) -> dict[str, list[Claim]]:
@@ -36,7 +48,7 @@ def paper_claims(env: str, algo: str) -> dict[str, list[Claim]]:
             Claim("but remains clearly below PSRL", [("better", "PSRL-0", asym)]),
             Claim("there appears to be little advantage to PSRL-K for K>0", no_gain_k),
             Claim("PSRL-0 solves Acrobot-v1 (Gym's threshold, mean final return >= -100)",
-                  [("solves", "PSRL-0", SOLVED["acrobot"])])],
+                  [("solves", "PSRL-0", SOLVED["acrobot"])], target=True)],
         "cartpole": [
             Claim("PSRL again exhibits a clear advantage over end-to-end approaches as well as asymmetric DQN",
                   [*e2es, ("better", "PSRL-0", asym)]),
@@ -44,7 +56,7 @@ def paper_claims(env: str, algo: str) -> dict[str, list[Claim]]:
                   [("better", "true-state", "PSRL-0")]),
             Claim("there appears to be little advantage to PSRL-K for K>0", no_gain_k),
             Claim("PSRL-0 solves CartPole-v1 (Gym's threshold, mean final return >= 475)",
-                  [("solves", "PSRL-0", SOLVED["cartpole"])])],
+                  [("solves", "PSRL-0", SOLVED["cartpole"])], target=True)],
         "mountaincar": [
             Claim("end-to-end performs extremely well, essentially no different from using the true state",
                   [("comparable", "E2E", "true-state")]),
@@ -89,9 +101,10 @@ def paper_claims(env: str, algo: str) -> dict[str, list[Claim]]:
               "uninterpretable, with distance to true state often many orders of magnitude higher",
               [("lower_mse", "psrl0", "e2e_raw")]),
         Claim(f"Table 1: PSRL-0 test MSE {paper_mse:g} (ours at or below it)",
-              [("at_most", "psrl0", paper_mse)]),
+              [("at_most", "psrl0", paper_mse)], target=True),
         Claim("(not the paper's: a linear probe is the fair comparison) PSRL-0's g is at least 10 times closer to s "
-              "than a linear probe of the E2E-(0+n) embedding", [("tenfold_lower_mse", "psrl0", "e2e_probe")]),
+              "than a linear probe of the E2E-(0+n) embedding", [("tenfold_lower_mse", "psrl0", "e2e_probe")],
+              target=True),
         Claim("(not the paper's) ... and so when the probe is fitted and scored on PSRL-0's episodes",
-              [("tenfold_lower_mse", "psrl0", "e2e_probe_on_psrl0")])]
+              [("tenfold_lower_mse", "psrl0", "e2e_probe_on_psrl0")], target=True)]
     return {"results": main, "ablations": ablations, "interpretability": interpretability}

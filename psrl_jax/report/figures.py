@@ -41,7 +41,7 @@ def style(label: str) -> dict:
 
 def plot_figure(rows: list[dict], figure: str, path: Path, title: str) -> Path:
     """A paper figure: one row per env (read_env's data), its columns from figure_columns;
-    return against env steps, mean over seeds and a band of +- one std."""
+    return against env steps, mean over seeds and a band of +- one std (policy-first's pi~ on s dotted)."""
     fig, axes = plt.subplots(len(rows), 3, figsize=(13, 3.2 * len(rows)), squeeze=False)
     for data, row in zip(rows, axes):
         for ax, (panel, labels) in zip(row, figure_columns(figure, data["algo"])):
@@ -51,6 +51,9 @@ def plot_figure(rows: list[dict], figure: str, path: Path, title: str) -> Path:
                 mean, std = c["return"].mean(0), c["return"].std(0)
                 ax.plot(c["env_steps"], mean, label=lab, **style(lab))
                 ax.fill_between(c["env_steps"], mean - std, mean + std, alpha=0.15, color=style(lab)["color"])
+                if c.get("return_on_s") is not None:  # policy-first's pi~ on s, beside its return from pixels
+                    ax.plot(c["env_steps"], c["return_on_s"].mean(0), label=f"{lab}, pi~ on s",
+                            **{**style(lab), "linestyle": ":"})
             if not drawn:
                 ax.text(0.5, 0.5, "not run", ha="center", va="center", transform=ax.transAxes)
             ax.set_title(f"{TITLES[data['env']]}: {panel}", fontsize=9)

@@ -14,19 +14,23 @@ from psrl_jax.run_folder import ResultsFolder, RunFolder
 
 def read_cell(folder: RunFolder, cell: str) -> dict[str, dict]:
     """A finished cell's learning curves from its metrics.csv, by method label:
-    label -> {"seeds": [S], "env_steps": f64[E], "return": f64[S, E], "state_mse": f64[S, E]}."""
+    label -> {"seeds": [S], "env_steps": f64[E], "return": f64[S, E], "state_mse": f64[S, E], "switch":
+    a two-stage method's pretrain_frac (else None), "return_on_s": policy-first's pi~ on s, f64[S, E] (else None)}."""
     by_agent = defaultdict(list)
     for row in folder.read_metrics():
         by_agent[int(row["agent"])].append(row)
     curves = {}
     for _, rows in sorted(by_agent.items()):
         rows.sort(key=lambda r: int(r["eval"]))
-        c = curves.setdefault(method_label(cell, rows[0]), {"seeds": [], "return": [], "state_mse": []})
+        c = curves.setdefault(method_label(cell, rows[0]), {"seeds": [], "return": [], "state_mse": [], "return_on_s": []})
         c["seeds"].append(int(rows[0]["seed"]))
+        c["switch"] = float(rows[0]["pretrain_frac"]) if cell in ("repr-first", "policy-first") else None
         c["env_steps"] = np.array([float(r["env_steps"]) for r in rows])
-        c["return"].append([float(r["return"]) for r in rows])
-        c["state_mse"].append([float(r["state_mse"]) for r in rows])
-    return {name: {**c, "return": np.array(c["return"]), "state_mse": np.array(c["state_mse"])}
+        for key in ("return", "state_mse", "return_on_s"):
+            if key in rows[0]:
+                c[key].append([float(r[key]) for r in rows])
+    return {name: {**c, "return": np.array(c["return"]), "state_mse": np.array(c["state_mse"]),
+                   "return_on_s": np.array(c["return_on_s"]) if c["return_on_s"] else None}
             for name, c in curves.items()}
 
 

@@ -4,24 +4,56 @@ from __future__ import annotations
 
 import numpy as np
 
-from psrl_jax.report.claims import Claim
+from psrl_jax.report.claims import Claim, margin
+from psrl_jax.report.statistics import compare, equivalence
 from psrl_jax.report.table1 import TABLE1_COLUMNS, pm, table1_values
 
+EQUALITY = ("comparable", "not_better")  # claims of equality (or of no advantage): tested for equivalence
 
-def compare(x: np.ndarray, y: np.ndarray) -> int:
-    """+1 if mean(x) exceeds mean(y) by more than two standard errors (Welch, over seeds), -1 if
-    it falls short by more, 0 (comparable) otherwise."""
-    se = np.sqrt(sum(np.var(v, ddof=1) / len(v) if len(v) > 1 else 0.0 for v in (x, y)))
-    diff = np.mean(x) - np.mean(y)
-    return int(diff > 2 * se) - int(diff < -2 * se)
+
+def switch_of(curves: dict, labels) -> float | None:
+    """The latest switch (pretrain_frac) among the two-stage methods of `labels`; None if none is one."""
+    fracs = [curves[m]["switch"] for m in labels if curves[m].get("switch") is not None]
+    return max(fracs) if fracs else None
+
+
+def scored(curve: dict, after: float | None, total_steps) -> np.ndarray:
+    """A method's returns f64[S, E'] over the evaluations that a comparison scores: every one, or
+    (after: a two-stage method's switch) those taken after it, by which its pretraining is over."""
+    if after is None:
+        return curve["return"]
+    return curve["return"][:, np.asarray(curve["env_steps"]) > after * total_steps]
+
+
+def _auc_check(relation: str, a: str, b: str, data: dict):
+    curves = data["curves"]
+    after = switch_of(curves, (a, b))
+    ra, rb = (scored(curves[m], after, data.get("total_steps")) for m in (a, b))
+    x, y = ra.mean(1), rb.mean(1)  # AUC per seed
+    numbers = f"AUC {a} {pm(x.mean(), x.std(), 4)} vs {b} {pm(y.mean(), y.std(), 4)}"
+    if after is not None:
+        fa, fb = (curves[m]["return"][:, -1] for m in (a, b))
+        numbers = (f"after the switch at {100 * after:g}%: {numbers}; final {pm(fa.mean(), fa.std(), 4)} vs "
+                   f"{pm(fb.mean(), fb.std(), 4)}")
+    flat = np.unique(np.concatenate([ra.ravel(), rb.ravel()]))
+    if len(flat) == 1:
+        return "no signal", f"{numbers}: every evaluation {flat[0]:g}"
+    if relation == "better":
+        return compare(x, y) > 0, numbers
+    width = margin(data["env"])
+    found = equivalence(x, y, width, one_sided=relation == "not_better")
+    numbers += f"; equal within {width:.3g}: {found}"
+    return {"equal": True, "differ": False, "inconclusive": "inconclusive"}[found], numbers
 
 
 def check(relation: str, a: str, b, data: dict) -> tuple[bool | str | None, str]:
-    """One relation on an env's numbers: AUC (mean evaluation return) for better / comparable /
-    not_better, the final return for solves, Table 1's per-seed MSEs for lower_mse,
-    tenfold_lower_mse (10 x a's below b's) and at_most (a's mean at most the number b).
-    -> (holds; None if a method did not run; "no signal" if the two methods' every evaluation
-    of every seed was one and the same return, as when neither learned; the numbers)."""
+    """One relation on an env's numbers: AUC (mean evaluation return; after the switch where a
+    two-stage method takes part) for better, comparable and not_better (these two tested for
+    equivalence within claims.margin), the final return for solves, Table 1's per-seed MSEs for
+    lower_mse, tenfold_lower_mse (10 x a's below b's) and at_most (a's mean at most the number b).
+    -> (holds: True, False, "inconclusive" where neither a difference nor an equivalence is shown,
+    None if a method did not run, "no signal" if the two methods' every evaluation of every seed was
+    one and the same return, as when neither learned; the numbers)."""
     if relation in ("lower_mse", "tenfold_lower_mse", "at_most"):
         mse = table1_values(data)
         names = {name: header for name, header, *_ in TABLE1_COLUMNS}
@@ -44,25 +76,23 @@ def check(relation: str, a: str, b, data: dict) -> tuple[bool | str | None, str]
     if relation == "solves":
         final = curves[a]["return"][:, -1]
         return bool(final.mean() >= b), f"{a} final return {pm(final.mean(), final.std(), 4)}"
-    x, y = (curves[m]["return"].mean(1) for m in (a, b))  # AUC per seed
-    numbers = f"AUC {a} {pm(x.mean(), x.std(), 4)} vs {b} {pm(y.mean(), y.std(), 4)}"
-    flat = np.unique(np.concatenate([curves[m]["return"].ravel() for m in (a, b)]))
-    if len(flat) == 1:
-        return "no signal", f"{numbers}: every evaluation {flat[0]:g}"
-    c = compare(x, y)
-    holds = {"better": c > 0, "comparable": c == 0, "not_better": c <= 0}[relation]
-    return holds, numbers
+    return _auc_check(relation, a, b, data)
 
 
 def verdict(claim: Claim, data: dict) -> tuple[str, str]:
-    """-> ("agrees" | "does not agree" | "no signal" | "not run", the numbers behind it); "no
-    signal" where a check compared two methods that both returned one value throughout."""
+    """-> ("agrees" | "does not agree" | "inconclusive" | "no signal" | "not run", the numbers behind
+    it); "no signal" where a check compared two methods that both returned one value throughout;
+    "inconclusive" where the checks that did not hold were inconclusive ones (for any_of: none held)."""
     results = [check(*c, data) for c in claim.checks]
     missing = list(dict.fromkeys(text for holds, text in results if holds is None))
     if missing:
         return "not run", "; ".join(missing)
     numbers = "; ".join(text for _, text in results)
-    if any(h == "no signal" for h, _ in results):
+    held = [h for h, _ in results]
+    if "no signal" in held:
         return "no signal", numbers
-    holds = (any if claim.any_of else all)(h for h, _ in results)
-    return ("agrees" if holds else "does not agree"), numbers
+    if claim.any_of:
+        return ("agrees" if True in held else "inconclusive" if "inconclusive" in held else "does not agree"), numbers
+    if False in held:
+        return "does not agree", numbers
+    return ("inconclusive" if "inconclusive" in held else "agrees"), numbers

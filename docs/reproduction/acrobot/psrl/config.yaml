@@ -3,11 +3,12 @@ method: psrl
 algo: ddqn
 image_size: 64
 frame_stack: 4
+last_action: false
 total_steps: 1000000
 num_envs: 32
 num_evals: 20
 eval_envs: 16
-checkpoint_every: 20
+checkpoint_every: 5
 k: 0
 k_max: 4
 beta: 100.0
@@ -30,6 +31,7 @@ conv:
 hidden: 256
 cnn_dtype: bfloat16
 conv_impl: im2col
+deterministic: false
 state_scale:
 - 1.0
 - 1.0
@@ -41,11 +43,14 @@ buffer_size: 50000
 batch_size: 128
 learning_starts: 5000
 train_every: 1
+keep_terminal: 0
 huber_delta: 0.0
 target_every: 2000
 eps_start: 1.0
 eps_end: 0.05
 eps_decay_steps: 50000
+eps_duration_max: 1
+eps_duration_mu: 2.0
 rollout_len: 128
 epochs: 4
 minibatches: 4

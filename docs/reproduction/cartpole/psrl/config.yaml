@@ -8,7 +8,7 @@ total_steps: 1000000
 num_envs: 64
 num_evals: 20
 eval_envs: 16
-checkpoint_every: 20
+checkpoint_every: 5
 k: 0
 k_max: 4
 beta: 100.0
@@ -31,6 +31,7 @@ conv:
 hidden: 256
 cnn_dtype: bfloat16
 conv_impl: im2col
+deterministic: false
 state_scale:
 - 1.0
 - 1.5

@@ -33,12 +33,12 @@ class Tree(NamedTuple):
     purity: np.ndarray  # f32[N]: the share of those rows whose class is the leaf's (1 for a regression)
 
 
-def fit_tree(x: np.ndarray, y: np.ndarray, depth: int, discrete: bool, seed: int = 0):
+def fit_tree(x: np.ndarray, y: np.ndarray, depth: int, discrete: bool, seed: int = 0, weight: np.ndarray | None = None):
     """A CART tree of depth at most `depth` from x f[N, m] to y: int[N] classes (discrete) or
-    f[N, A] targets (a regression on every column at once)."""
+    f[N, A] targets (a regression on every column at once); weight f[N]: each row's (default 1)."""
     chex.assert_rank(x, 2)
     cls = DecisionTreeClassifier if discrete else DecisionTreeRegressor
-    return cls(max_depth=depth, random_state=seed).fit(x, y)
+    return cls(max_depth=depth, random_state=seed).fit(x, y, sample_weight=weight)
 
 
 def _floor32(t: np.ndarray) -> np.ndarray:

@@ -29,6 +29,9 @@ def build_parser() -> argparse.ArgumentParser:
                    "(default: the two pairs the policy is most sensitive to)")
     p.add_argument("--depth", type=int, default=3, help="the distilled tree's largest depth (trees of depth 1 to 8 "
                    "are scored too, in explain.json)")
+    p.add_argument("--dagger", type=int, default=0, help="rounds of DAgger with VIPER's weights: each tree acts, "
+                   "the agent labels the states it meets (weighted by its Q margin), and the tree is fitted again "
+                   "on them too (default 0: the agent's own episodes alone)")
     p.add_argument("--seed", type=int, default=0, help="picks the episodes")
     p.add_argument("--out", default=None, help="folder to write to (default: RUN/explain)")
     return p
@@ -42,7 +45,7 @@ def main(argv=None) -> int:
 
 def _explain(a) -> int:
     try:
-        result = explain_run(a.run, a.agent, a.episodes, a.dims, a.depth, a.seed, a.out)
+        result = explain_run(a.run, a.agent, a.episodes, a.dims, a.depth, a.seed, a.out, a.dagger)
     except ConfigError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2

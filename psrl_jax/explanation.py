@@ -29,8 +29,8 @@ import numpy as np
 
 from psrl_jax.agents import point_label
 from psrl_jax.config import Config, ConfigError
-from psrl_jax.decision_tree import Tree, tree_json, tree_rules
-from psrl_jax.distillation import distil, make_tree_rollout, tree_nodes
+from psrl_jax.decision_tree import Tree, stack_trees, tree_json, tree_rules
+from psrl_jax.distillation import distil, make_tree_rollout, make_tree_visits, tree_nodes
 from psrl_jax.files import read_json
 from psrl_jax.evaluate import make_trace
 from psrl_jax.methods import METHODS
@@ -151,6 +151,8 @@ class Explainer:
         self.analyse = jax.jit(analyse, compiler_options=options)
         trees = jax.vmap(make_tree_rollout(config, episodes, depth_max), in_axes=(None, None, None, 0, None))
         self.trees = jax.jit(trees, compiler_options=options)  # a stack of trees, side by side
+        visits = jax.vmap(make_tree_visits(config, episodes, depth_max), in_axes=(None, None, None, 0, None))
+        self.visits = jax.jit(visits, compiler_options=options)  # the states each tree meets (DAgger)
 
 
 @functools.lru_cache(maxsize=4)
@@ -245,9 +247,57 @@ def read_and_map(policy: Policy, head: HeadInput, explainer: Explainer, ep: Epis
     return row, files
 
 
+def dagger_data(policy: Policy, explainer: Explainer, data: list[tuple], trees: Tree, key, discrete: bool) -> list[tuple]:
+    """One round of DAgger with VIPER's weights: each tree of the stack acts in the env, the agent labels
+    the inputs it met with its own decisions (weighted by its Q or logit margin where actions are discrete:
+    states where the choice matters count more), and they join that tree's data (x, y, weight)."""
+    args = (policy.params, policy.hparams, policy.env_steps)
+    seen = jax.device_get(explainer.visits(*args, jax.tree.map(jnp.asarray, trees), key))
+    x, alive = np.asarray(seen["x"]), np.asarray(seen["alive"]) > 0
+    decided = jax.device_get(explainer.decide(*args, jnp.asarray(x.reshape(-1, x.shape[-1]))))
+    action, score = (np.asarray(v).reshape(*alive.shape, *np.shape(v)[1:]) for v in (decided.action, decided.score))
+    grown = []
+    for d, (xd, yd, wd) in enumerate(data):
+        keep = alive[d]
+        yn = action[d][keep] if discrete else action[d][keep].reshape(int(keep.sum()), -1)
+        wn = np.abs(score[d][keep]) if discrete else None
+        grown.append((np.concatenate([xd, x[d][keep]]), np.concatenate([yd, yn]),
+                      None if wn is None else np.concatenate([wd, wn])))
+    return grown
+
+
+def dagger_rounds(policy: Policy, explainer: Explainer, ep: Episodes, fitted: tuple, first: tuple, rest: tuple,
+                  rounds: int, key) -> tuple[list, Tree, list[float]]:
+    """VIPER: `rounds` rounds of dagger_data from the trees `first` (distil's, on the agent's steps `fitted`
+    alone), the agent's steps weighted by its margins too; per depth, the tree of the round (the first one
+    included) whose return is best on episodes of their own (keys beside the explanation's) ->
+    (models, trees, fidelities) as distil gives them. rest: distil's arguments after its data."""
+    x_fit, y_fit = fitted
+    _, _, _, depths, discrete, _ = rest
+    weight = None
+    if discrete:  # the agent's margins on its own steps, every step at once: one shape for every agent
+        score = jax.device_get(explainer.decide(policy.params, policy.hparams, policy.env_steps,
+                                                jnp.asarray(ep.visited()[0])).score)
+        half = ep.alive.shape[1] // 2
+        weight = np.abs(np.asarray(score).reshape(ep.alive.shape)[:, :half][ep.alive[:, :half]])
+    data = [(x_fit, y_fit, weight)] * len(depths)
+    rounds_made = [first]
+    for r in range(rounds):
+        data = dagger_data(policy, explainer, data, rounds_made[-1][1], jax.random.fold_in(key, r + 1), discrete)
+        rounds_made.append(distil(data, *rest))
+    args, held_out = (policy.params, policy.hparams, policy.env_steps), jax.random.fold_in(key, 1000)
+    returns = [np.asarray(jax.device_get(explainer.trees(*args, jax.tree.map(jnp.asarray, t), held_out))).mean(-1)
+               for _, t, _ in rounds_made]  # per round, f32[D]
+    best = np.argmax(np.stack(returns), 0)  # the first round wins ties
+    pick = [rounds_made[b] for b in best]
+    trees = stack_trees([_tree(t, d) for d, (_, t, _) in enumerate(pick)])
+    return [m[d] for d, (m, _, _) in enumerate(pick)], trees, [f[d] for d, (_, _, f) in enumerate(pick)]
+
+
 def distil_policy(policy: Policy, head: HeadInput, explainer: Explainer, ep: Episodes, depth: int, key,
-                  folder: Path, title: str) -> tuple[dict, list[Path]]:
-    """Trees of depth 1 to max(DEPTH_SCAN, depth) fitted on the first half of the episodes, scored on the
+                  folder: Path, title: str, dagger: int = 0) -> tuple[dict, list[Path]]:
+    """Trees of depth 1 to max(DEPTH_SCAN, depth) fitted on the first half of the episodes (and, with
+    `dagger` rounds, on the states each tree meets, as the agent labels them: dagger_data), scored on the
     second, run as the policy from the same starting states -> (the row's "tree", "depth_scan" and
     "smallest_depth_within"; rules.txt and tree.json, of the tree of `depth`)."""
     config, n = policy.config, head.state
@@ -258,8 +308,13 @@ def distil_policy(policy: Policy, head: HeadInput, explainer: Explainer, ep: Epi
     y = ep.action if discrete else ep.action.reshape(*ep.alive.shape, -1)
     fit, test = (np.s_[:, :half], np.s_[:, half:])
     depths = list(range(1, max(DEPTH_SCAN, depth) + 1))
-    models, trees, scores = distil(ep.x[fit][ep.alive[fit]], y[fit][ep.alive[fit]], ep.x[test][ep.alive[test]],
-                                   y[test][ep.alive[test]], columns, depths, discrete, tree_nodes(depths[-1]))
+    x_fit, y_fit = ep.x[fit][ep.alive[fit]], y[fit][ep.alive[fit]]
+    x_test, y_test = ep.x[test][ep.alive[test]], y[test][ep.alive[test]]
+    nodes = tree_nodes(depths[-1])
+    models, trees, scores = distil([(x_fit, y_fit, None)] * len(depths), x_test, y_test, columns, depths, discrete, nodes)
+    if dagger:
+        models, trees, scores = dagger_rounds(policy, explainer, ep, (x_fit, y_fit), (models, trees, scores),
+                                              (x_test, y_test, columns, depths, discrete, nodes), dagger, key)
     returns = np.asarray(jax.device_get(explainer.trees(policy.params, policy.hparams, policy.env_steps,
                                                         jax.tree.map(jnp.asarray, trees), key)))
     scan = [{"depth": d, "fitted_depth": int(m.get_depth()), "leaves": int(m.get_n_leaves()), "fidelity": f,
@@ -277,12 +332,12 @@ def distil_policy(policy: Policy, head: HeadInput, explainer: Explainer, ep: Epi
                                       "reads": head.reads, **chosen, "depth": depth, "fidelity_kind": kind,
                                       "tree": tree_json(tree, list(head.names), describe)})
     within_depth = smallest_within(depths[:DEPTH_SCAN], [s["return"] for s in scan[:DEPTH_SCAN]], agent_return)
-    return ({"tree": {**chosen, "fidelity_kind": kind, "rules": rules}, "depth_scan": scan,
+    return ({"tree": {**chosen, "fidelity_kind": kind, "rules": rules, "dagger": dagger}, "depth_scan": scan,
              "smallest_depth_within": within_depth}, [folder / "rules.txt", folder / "tree.json"])
 
 
 def explain_policy(policy: Policy, explainer: Explainer, depth: int, dims: tuple[str, str] | None, seed: int,
-                   out: Path) -> dict:
+                   out: Path, dagger: int = 0) -> dict:
     """Explain one agent (module docstring) into out/agent-NNN/ -> its explain.json row."""
     config, head = policy.config, policy_head_input(policy)
     key = jax.random.fold_in(jax.random.key(seed), policy.agent["seed"])
@@ -305,24 +360,26 @@ def explain_policy(policy: Policy, explainer: Explainer, depth: int, dims: tuple
     else:
         row["cannot"] = (f"{config.method}'s head reads {len(head.names)} CNN features, not g(o) or s: no policy map "
                          "or sensitivity in the state's terms; the trees split on the features, which have no names")
-    distilled, written = distil_policy(policy, head, explainer, ep, depth, key, folder, title)
+    distilled, written = distil_policy(policy, head, explainer, ep, depth, key, folder, title, dagger)
     return {**row, **distilled, "files": [str(f) for f in files + written]}
 
 
-def check_request(episodes: int, depth: int) -> None:
+def check_request(episodes: int, depth: int, dagger: int = 0) -> None:
     if episodes < 2:
         raise ConfigError(f"--episodes must be >= 2 (half fit the tree, half score it); got {episodes}")
     if depth < 1:
         raise ConfigError(f"--depth must be >= 1; got {depth}")
+    if dagger < 0:
+        raise ConfigError(f"--dagger must be >= 0 (rounds; 0: the agent's own episodes alone); got {dagger}")
 
 
 def explain_run(run_dir: str | Path, agents: list[int] | None = None, episodes: int = 32, dims: str | None = None,
-                depth: int = 3, seed: int = 0, out: str | Path | None = None) -> dict:
+                depth: int = 3, seed: int = 0, out: str | Path | None = None, dagger: int = 0) -> dict:
     """Explain `agents` (default: every agent with a checkpoint) of a run, finished or not, into `out`
     (default RUN/explain/) -> {"run", "env", "method", "algo", "state_names", "episodes", "depth", "seed",
     "num_evals", "agents": a row per agent, "files"}. ConfigError, in one line, for a run without
     checkpoints, an agent it lacks, unknown --dims, depth < 1 or episodes < 2."""
-    check_request(episodes, depth)
+    check_request(episodes, depth, dagger)
     folder = RunFolder(run_dir)
     config, _, done = folder.check_trained(agents or [])
     picked = parse_dims(dims, config)
@@ -332,10 +389,10 @@ def explain_run(run_dir: str | Path, agents: list[int] | None = None, episodes: 
     out = Path(out) if out is not None else explain_dir(folder.path)
     out.mkdir(parents=True, exist_ok=True)
     explainer = explainer_for(config, episodes, max(DEPTH_SCAN, depth))
-    rows = [explain_policy(p, explainer, depth, picked, seed, out) for p in policies]
+    rows = [explain_policy(p, explainer, depth, picked, seed, out, dagger) for p in policies]
     result = {"run": str(folder.path), "env": config.env, "method": config.method, "algo": config.algo,
               "state_names": list(config.make_env(pixels=False).state_names), "episodes": episodes, "depth": depth,
-              "seed": seed, "num_evals": config.num_evals, "within": WITHIN, "agents": rows}
+              "seed": seed, "dagger": dagger, "num_evals": config.num_evals, "within": WITHIN, "agents": rows}
     write_json(out / EXPLAIN_FILE, result)
     write_text(out / "explain.md", explain_markdown(result, out))
     return {**result, "files": [str(out / EXPLAIN_FILE), str(out / "explain.md")]}

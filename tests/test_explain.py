@@ -147,6 +147,29 @@ def test_a_ddqn_policy_whose_rule_is_known_is_read_mapped_and_distilled(tmp_path
     assert row["smallest_depth_within"] == 1 and len(row["depth_scan"]) == 8
 
 
+def test_dagger_labels_the_states_a_tree_meets_with_the_agents_actions_and_margins(tmp_path):
+    """A tree that always pushes left meets other states than the agent; each joins its data labelled by the
+    rule (theta_dot > 0), weighted by the hand-made Q margin SLOPE * |theta_dot|. Two rounds still recover
+    the rule, at the agent's return."""
+    policy = _hand_made("cartpole")
+    explainer = explanation.Explainer(policy.config, 8, explanation.DEPTH_SCAN)
+    x, y = _visited(policy, explainer, 0)
+    x = x.astype(np.float32)
+    left = fit_tree(x, np.zeros(len(x), int), 1, True)  # one leaf: push left
+    trees = stack_trees([tree_arrays(m, np.arange(4), tree_nodes(2)) for m in (left, fit_tree(x, y, 1, True))])
+    data = [(x, y, np.ones(len(x)))] * 2
+    grown = explanation.dagger_data(policy, explainer, data, trees, jax.random.key(5), True)
+    for (xd, yd, wd), kept in zip(grown, data):
+        new_x, new_y, new_w = (v[len(kept[0]):] for v in (xd, yd, wd))
+        assert len(new_x) > 0
+        np.testing.assert_array_equal(new_y, new_x[:, THETA_DOT] > 0)
+        np.testing.assert_allclose(new_w, SLOPE * np.abs(new_x[:, THETA_DOT]), rtol=1e-4, atol=1e-6)
+    assert len(grown[0][0]) - len(x) < len(grown[1][0]) - len(x)  # pushing left, the pole falls sooner
+    row = explanation.explain_policy(policy, explainer, 3, None, 0, tmp_path, dagger=2)
+    assert row["tree"]["rules"][0].startswith("if theta_dot <= ") and row["tree"]["dagger"] == 2
+    assert row["tree"]["return"] == pytest.approx(row["return"])
+
+
 def test_a_ppo_policy_whose_rule_is_known_is_read_mapped_and_distilled(tmp_path):
     """A force of theta_dot's sign: the map's mean force changes sign at theta_dot = 0, the regression tree
     splits on theta_dot alone and tracks the force (R^2), and its return is the agent's within 10%."""
@@ -260,6 +283,7 @@ def test_bad_input_gets_one_line_that_names_the_problem(run, tmp_path, capsys):
                                                    "theta, theta_dot"),
              ([str(run), "--dims", "theta"], "--dims takes two different dimensions of the state, as a,b"),
              ([str(run), "--depth", "0"], "--depth must be >= 1; got 0"),
+             ([str(run), "--dagger", "-1"], "--dagger must be >= 0"),
              ([str(run), "--episodes", "1"], "--episodes must be >= 2")]
     for args, message in cases:
         assert explain.main(args) == 2, args

@@ -24,6 +24,7 @@ PROBE_SEED = 1  # picks the probe's episodes
 EXPLAIN_EPISODES = 32  # episodes per agent for psrl_jax.explain's trees: half fit them, half score them
 EXPLAIN_DEPTH = 3  # the distilled tree's largest depth (depths 1 to 8 are scored as well)
 EXPLAIN_SEED = 2  # picks the explanation's episodes
+EXPLAIN_DAGGER = 0  # rounds of DAgger for the trees (psrl_jax.explain --dagger); 0: the agents' own episodes
 SEEDS = 8  # seeds per method and grid point, unless asked otherwise
 # config keys that may differ within an experiment: when a run is saved (runner.run_agents), and
 # whether its kernels sum in a fixed order (programs.compiler_options), never what it computes

@@ -20,8 +20,8 @@ from psrl_jax import explanation, memory, programs as compiled, runner, state_pr
 from psrl_jax.agents import agent_grid
 from psrl_jax.config import Config, ConfigError, to_dict
 from psrl_jax.errors import RunFailed
-from psrl_jax.experiment import (CELLS, ENVS, EXPLAIN_DEPTH, EXPLAIN_EPISODES, EXPLAIN_SEED, HOW_RUN, PROBE_EPISODES,
-                                 PROBE_SEED, Cell, cells)
+from psrl_jax.experiment import (CELLS, ENVS, EXPLAIN_DAGGER, EXPLAIN_DEPTH, EXPLAIN_EPISODES, EXPLAIN_SEED, HOW_RUN,
+                                 PROBE_EPISODES, PROBE_SEED, Cell, cells)
 from psrl_jax.observers import Observer, ProgressBar, RunResult
 from psrl_jax.outputs import format_summary, summarise
 from psrl_jax.run_folder import ResultsFolder, RunFolder
@@ -96,7 +96,8 @@ def explain_env(results: ResultsFolder, env: str) -> None:
     sensitivity, and trees of depth up to EXPLAIN_DEPTH (and 1 to 8) distilled from each and run as the policy."""
     folder = results.cell(env, "psrl")
     k0 = [i for i, a in enumerate(folder.read_agents()) if a["k"] == 0]
-    explanation.explain_run(folder.path, k0, EXPLAIN_EPISODES, depth=EXPLAIN_DEPTH, seed=EXPLAIN_SEED)
+    explanation.explain_run(folder.path, k0, EXPLAIN_EPISODES, depth=EXPLAIN_DEPTH, seed=EXPLAIN_SEED,
+                            dagger=EXPLAIN_DAGGER)
 
 
 def check_cells(names: list[str]) -> None:

@@ -6,8 +6,7 @@ from __future__ import annotations
 import numpy as np
 
 from psrl_jax.config import DEFAULT_ALGO
-from psrl_jax.experiment import ENVS, TITLES
-from psrl_jax.experiment import asym_label
+from psrl_jax.experiment import ENVS, TITLES, asym_label
 from psrl_jax.report.claims import EQUIVALENCE_MARGIN, RETURN_RANGE, paper_claims
 from psrl_jax.report.distilled import distilled_section
 from psrl_jax.report.statistics import iqm_interval

@@ -24,6 +24,7 @@ from psrl_jax.files import read_yaml
 from psrl_jax.methods import METHODS
 
 ALGOS = ("ddqn", "ppo")
+METHOD_SECTION = "methods"  # a config file's values per method, over its top level: methods: {e2e: {lr: 1.0e-3}}
 # The paper's algorithm per env: DDQN where actions are few, PPO where they are continuous.
 DEFAULT_ALGO = {"cartpole": "ddqn", "acrobot": "ddqn", "mountaincar": "ddqn",
                 "pendulum": "ppo", "cartpole-continuous": "ppo", "reacher": "ppo"}
@@ -173,10 +174,34 @@ def load_yaml(path, fix: str = "") -> dict:
     values = read_yaml(path, fix, name)
     try:
         for key, value in values.items():
-            _coerce(str(key), value)
+            if key == METHOD_SECTION:
+                check_methods(value)
+            else:
+                _coerce(str(key), value)
     except ConfigError as e:
         raise BrokenFile(name, f"is not a valid config: {e}", fix) from None
     return values
+
+
+def check_methods(section: Any) -> None:
+    """ConfigError unless `section` maps method names to mappings of config keys (not method or env)."""
+    if not isinstance(section, dict):
+        raise ConfigError(f"{METHOD_SECTION!r} must map methods to their values, got {section!r}")
+    for method, values in section.items():
+        if method not in METHODS:
+            raise ConfigError(f"{METHOD_SECTION}: unknown method {method!r}; valid methods: {', '.join(METHODS)}")
+        if not isinstance(values, dict):
+            raise ConfigError(f"{METHOD_SECTION}: {method}'s values must be a mapping of keys, got {values!r}")
+        for key, value in values.items():
+            if key in ("method", "env"):
+                raise ConfigError(f"{METHOD_SECTION}: {method} cannot set {key!r}")
+            _coerce(str(key), value)
+
+
+def method_keys(env: str) -> set[str]:
+    """The keys that `env`'s committed config sets per method (its METHOD_SECTION): its cells may differ in them."""
+    section = load_yaml(env_config_path(env)).get(METHOD_SECTION) or {}
+    return {key for values in section.values() for key in values}
 
 
 def parse_overrides(items: list[str]) -> dict:
@@ -212,7 +237,8 @@ def env_config_path(env: str) -> Traversable:
 
 
 def make_config(env: str | None = None, config_file: str | None = None, overrides: dict | None = None) -> Config:
-    """Defaults < the env's committed config (configs/<env>.yaml, or `config_file`) < overrides, validated.
+    """Defaults < the env's committed config (configs/<env>.yaml, or `config_file`) < its METHOD_SECTION's
+    values for the method that runs < overrides, validated.
     ConfigError for a bad value, or an env that has no committed config and no `config_file`."""
     values: dict = {}
     if config_file is not None:
@@ -223,6 +249,8 @@ def make_config(env: str | None = None, config_file: str | None = None, override
     if env is not None:
         values["env"] = env
     overrides = overrides or {}
+    per_method = values.pop(METHOD_SECTION, None) or {}
+    values.update(per_method.get(overrides.get("method", values.get("method", Config.method)), {}))
     values.update(overrides)
     method = METHODS.get(values.get("method", Config.method))
     if method is not None and method.algo and "algo" not in overrides:  # adqn, appo exist for one algorithm

@@ -18,7 +18,7 @@ from typing import Callable
 
 from psrl_jax import explanation, memory, programs as compiled, runner, state_probe
 from psrl_jax.agents import agent_grid
-from psrl_jax.config import Config, ConfigError, to_dict
+from psrl_jax.config import Config, ConfigError, method_keys, to_dict
 from psrl_jax.errors import RunFailed
 from psrl_jax.experiment import (CELLS, ENVS, EXPLAIN_DAGGER, EXPLAIN_DEPTH, EXPLAIN_EPISODES, EXPLAIN_SEED, HOW_RUN,
                                  PROBE_EPISODES, PROBE_SEED, Cell, cells)
@@ -220,10 +220,12 @@ def run_experiment(env_names: list[str], seeds: int, out: str | Path, overrides:
 
 def _experiment(folder: RunFolder) -> tuple[dict, list[int]]:
     """A cell's config as written (with the defaults of keys added since), less what differs between
-    the cells of one experiment (method, HOW_RUN), and the seeds of its agents."""
+    the cells of one experiment (method, HOW_RUN, the keys its env's config sets per method), and the
+    seeds of its agents."""
     config = {**to_dict(Config()), **folder.read_config()}
     seeds = sorted({a["seed"] for a in folder.read_agents()})
-    return {k: v for k, v in config.items() if k not in ("method", *HOW_RUN)}, seeds
+    apart = ("method", *HOW_RUN, *method_keys(config["env"]))
+    return {k: v for k, v in config.items() if k not in apart}, seeds
 
 
 def merge(sources: list[str | Path], out: str | Path, env_names=ENVS, cell_names=None, copy: bool = True) -> list[str]:

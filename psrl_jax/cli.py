@@ -59,6 +59,18 @@ def compile_cache(a):
         yield compilation_cache.describe(folder)
 
 
+def run_command(p: argparse.ArgumentParser, argv, body, errors: tuple = (ConfigError,)) -> int:
+    """A command that reads a run: parse argv, keep compiled programs in the cache, run body(parsed flags)
+    -> its exit code; one of `errors` is bad input: one line, exit code 2."""
+    a = p.parse_args(argv)
+    with compile_cache(a):
+        try:
+            return body(a)
+        except errors as e:
+            print(f"error: {e}", file=sys.stderr)
+            return 2
+
+
 def training_parser(prog: str, description: str) -> argparse.ArgumentParser:
     """The trainer's flags (psrl_jax.train; psrl_jax.sweep takes them too)."""
     p = parser(prog, description)

@@ -14,7 +14,6 @@ import argparse
 import sys
 
 from psrl_jax import cli
-from psrl_jax.config import ConfigError
 from psrl_jax.explanation import explain_run, format_summary
 
 
@@ -38,17 +37,11 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv=None) -> int:
-    a = build_parser().parse_args(argv)
-    with cli.compile_cache(a):
-        return _explain(a)
+    return cli.run_command(build_parser(), argv, _explain)
 
 
 def _explain(a) -> int:
-    try:
-        result = explain_run(a.run, a.agent, a.episodes, a.dims, a.depth, a.seed, a.out, a.dagger)
-    except ConfigError as e:
-        print(f"error: {e}", file=sys.stderr)
-        return 2
+    result = explain_run(a.run, a.agent, a.episodes, a.dims, a.depth, a.seed, a.out, a.dagger)
     print(format_summary(result))
     print(f"wrote {', '.join(result['files'])} and agent-NNN/ (maps, sensitivity, rules.txt, tree.json)")
     return 0

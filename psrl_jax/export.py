@@ -27,19 +27,13 @@ def build_parser():
 
 
 def main(argv=None) -> int:
-    a = build_parser().parse_args(argv)
-    with cli.compile_cache(a):
-        return _export(a)
+    return cli.run_command(build_parser(), argv, _export, errors=(ConfigError, ValueError))
 
 
 def _export(a) -> int:
-    try:
-        policy = load_policy(a.run, a.agent)
-        out = Path(a.out) if a.out else Path(a.run) / f"export-agent-{a.agent:03d}"
-        export_policy(policy, out)
-    except (ConfigError, ValueError) as e:
-        print(f"error: {e}", file=sys.stderr)
-        return 2
+    policy = load_policy(a.run, a.agent)
+    out = Path(a.out) if a.out else Path(a.run) / f"export-agent-{a.agent:03d}"
+    export_policy(policy, out)
     when = unfinished(policy.evals_done, policy.config.num_evals)
     size = sum(f.stat().st_size for f in out.iterdir())
     print(f"wrote {out}/ ({size / 2**20:.2f} MiB): {', '.join(sorted(f.name for f in out.iterdir()))}"

@@ -11,7 +11,6 @@ import argparse
 import sys
 
 from psrl_jax import cli
-from psrl_jax.config import ConfigError
 from psrl_jax.state_probe import format_report, probe_report
 
 
@@ -27,17 +26,11 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv=None) -> int:
-    a = build_parser().parse_args(argv)
-    with cli.compile_cache(a):
-        return _probe(a)
+    return cli.run_command(build_parser(), argv, _probe)
 
 
 def _probe(a) -> int:
-    try:
-        result = probe_report(a.run, a.agent, a.episodes, a.seed, a.out)
-    except ConfigError as e:
-        print(f"error: {e}", file=sys.stderr)
-        return 2
+    result = probe_report(a.run, a.agent, a.episodes, a.seed, a.out)
     print(format_report(result))
     print(f"wrote {result['file']}")
     return 0

@@ -31,19 +31,13 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv=None) -> int:
-    a = build_parser().parse_args(argv)
-    with cli.compile_cache(a):
-        return _watch(a)
+    return cli.run_command(build_parser(), argv, _watch)
 
 
 def _watch(a) -> int:
-    try:
-        if a.scale < 1:
-            raise ConfigError(f"--scale must be >= 1; got {a.scale}")
-        rows = record_episodes(a.run, a.agent, a.seed, a.out, a.scale)
-    except ConfigError as e:
-        print(f"error: {e}", file=sys.stderr)
-        return 2
+    if a.scale < 1:
+        raise ConfigError(f"--scale must be >= 1; got {a.scale}")
+    rows = record_episodes(a.run, a.agent, a.seed, a.out, a.scale)
     for row in rows:
         mse = "" if math.isnan(row["state_mse"]) else f", MSE of g {row['state_mse']:.4g}"
         when = unfinished(row["evals_done"], row["num_evals"])

@@ -1,5 +1,6 @@
 """JAX's persistent compilation cache, on by default for every command: a rerun of the same command
-on the same machine and jax loads its compiled programs instead of compiling them again."""
+on the same machine and jax loads its compiled programs instead of compiling them again; and, in its
+folder's programs/, a run's programs kept whole (executable_cache), loaded without tracing them."""
 
 from __future__ import annotations
 
@@ -10,9 +11,12 @@ from pathlib import Path
 import jax
 from jax.experimental.compilation_cache import compilation_cache
 
+from psrl_jax import executable_cache
+
 ENV_VAR = "PSRL_JAX_COMPILE_CACHE"  # "off" (or 0, false, no) turns the cache off; a path moves it
 _OFF = ("off", "0", "false", "no", "")
 MIN_COMPILE_S = 0.1  # programs that compile faster than this are not kept
+PROGRAMS = "programs"  # the folder's subfolder of whole runs' programs: executable_cache
 
 
 def default_folder() -> Path:
@@ -42,11 +46,23 @@ def describe(folder: Path | None) -> str:
 
 @contextlib.contextmanager
 def keep_compiled(folder: str | Path | None):
-    """While active, compiled programs are kept in `folder` (None: nowhere) and loaded from it. A cache
-    the user set for JAX wins and is left as it is, with its own settings."""
-    if folder is None or jax.config.jax_compilation_cache_dir:
+    """While active, compiled programs are kept in `folder` (None: nowhere) and loaded from it, and runs'
+    programs whole in folder/programs. A cache the user set for JAX wins and is left as it is, with its
+    own settings."""
+    if folder is None:
         yield
         return
+    with executable_cache.kept_in(Path(folder) / PROGRAMS):
+        if jax.config.jax_compilation_cache_dir:
+            yield
+            return
+        with _jax_cache(folder):
+            yield
+
+
+@contextlib.contextmanager
+def _jax_cache(folder: str | Path):
+    """JAX's persistent cache in `folder` while active."""
     before = jax.config.jax_persistent_cache_min_compile_time_secs
     jax.config.update("jax_persistent_cache_min_compile_time_secs", min(before, MIN_COMPILE_S))
     compilation_cache.set_cache_dir(str(folder))

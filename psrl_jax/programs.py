@@ -18,7 +18,7 @@ import numpy as np
 from jax.experimental import multihost_utils
 from jax.sharding import Mesh, NamedSharding, PartitionSpec as P
 
-from psrl_jax import memory
+from psrl_jax import executable_cache, memory
 from psrl_jax.agents import stacked_hparams
 from psrl_jax.config import Config, HParams
 from psrl_jax.run_folder import RunFolder
@@ -113,18 +113,27 @@ def compiler_options(config: Config) -> dict | None:
     return {"xla_gpu_deterministic_ops": True} if config.deterministic else None
 
 
-def compile_programs(config: Config, trainer, size: int) -> Programs:
+def compile_programs(config: Config, trainer, size: int, keep: bool = False) -> Programs:
     """Compile `trainer`'s programs for groups of `size` agents from shapes alone: nothing runs
-    and no state is allocated, so this can run (in another thread) while another run trains."""
+    and no state is allocated, so this can run (in another thread) while another run trains. keep:
+    `trainer` is `make_trainer(config)`, so its programs may be loaded from, and kept in, the
+    executable cache (active inside compilation_cache.keep_compiled)."""
     t0 = time.perf_counter()
     mesh = agent_mesh()
+    options = compiler_options(config)
+    key = executable_cache.program_key(config, size, mesh.devices.flat, options) if keep else None
+    kept = executable_cache.load(key) if key else None
+    if kept is not None:
+        return Programs(trainer, size, *kept, time.perf_counter() - t0)
     fresh, prefill, run, finite = _jitted(trainer, mesh)
     keys, hparams = _input_shapes(config, size, mesh)
     state = state_shapes(config, trainer, size, mesh)
     start = jax.ShapeDtypeStruct((), jnp.int32, sharding=NamedSharding(mesh, P()))
-    options = compiler_options(config)
-    compiled = (fresh.lower(keys, hparams).compile(options), prefill.lower(state, hparams).compile(options),
-                run.lower(state, hparams, start).compile(options), finite.lower(state.params).compile(options))
+    with executable_cache.watch_reloads() as reloaded:
+        compiled = (fresh.lower(keys, hparams).compile(options), prefill.lower(state, hparams).compile(options),
+                    run.lower(state, hparams, start).compile(options), finite.lower(state.params).compile(options))
+    if key and not reloaded():
+        executable_cache.store(key, compiled)
     return Programs(trainer, size, *compiled, time.perf_counter() - t0)
 
 
@@ -132,4 +141,4 @@ def compile_for(config: Config, agents: list[dict], folder: RunFolder | None = N
     """The programs that `runner.run_agents` with the same arguments would compile, compiled now; give
     them to it as `programs` (the reproduction compiles the next cell while one trains)."""
     trainer = make_trainer(config)
-    return compile_programs(config, trainer, memory.group_size(config, trainer, len(agents), chunk, folder))
+    return compile_programs(config, trainer, memory.group_size(config, trainer, len(agents), chunk, folder), keep=True)

@@ -178,7 +178,7 @@ class _GroupRun:
         if restored:
             saves.remove_others(start)  # what a kill left beside the checkpoint
         if self.programs is None and start < config.num_evals:
-            self.programs = compiled.compile_programs(config, self.trainer, self.size)
+            self.programs = compiled.compile_programs(config, self.trainer, self.size, keep=True)
         if restored is None:
             state = self.programs.prefill(self.programs.fresh(keys, hparams), hparams)  # two programs: loop.Trainer
         self.observer.on_group_start(g, group, start)

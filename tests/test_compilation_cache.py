@@ -7,8 +7,9 @@ from pathlib import Path
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 import pytest
-from conftest import TINY_PPO, sets
+from conftest import TINY_DDQN, TINY_PPO, sets
 from jax.experimental.compilation_cache import compilation_cache as jax_cache
 
 from psrl_jax import train
@@ -78,3 +79,38 @@ def test_jax_keeps_a_program_compiled_inside_keep_compiled_in_its_folder(no_jax_
     assert jax.config.jax_compilation_cache_dir is None
     with keep_compiled(None):  # the cache turned off
         assert jax.config.jax_compilation_cache_dir is None
+
+
+def test_a_rerun_loads_its_programs_without_tracing_them_and_trains_the_same(no_jax_cache, monkeypatch, tmp_path):
+    """Inside keep_compiled a run's programs are kept whole under programs/; a second run of the same
+    config (JAX's in-memory caches cleared, as in a new process) loads them: nothing is traced (the
+    jitted functions are never made), and its agents train to the same metrics. A program file cut short
+    is deleted and the programs compiled again; those come from JAX's cache, so they are not kept (such
+    an executable does not serialise whole again)."""
+    from conftest import train_agents
+
+    from psrl_jax import executable_cache, programs
+    from psrl_jax.config import make_config
+
+    config = make_config("cartpole", overrides={**TINY_DDQN, "method": "true-state"})
+    with keep_compiled(tmp_path / "kept"):
+        first = train_agents(config, seeds=2)
+        (kept,) = (tmp_path / "kept" / "programs").glob("*.pkl")
+        jax.clear_caches()
+        made = programs._jitted
+        monkeypatch.setattr(programs, "_jitted", lambda *a: pytest.fail("the kept programs were traced again"))
+        second = train_agents(config, seeds=2)
+        for name, values in first.metrics.items():
+            np.testing.assert_array_equal(second.metrics[name], values, err_msg=name)
+        monkeypatch.setattr(programs, "_jitted", made)
+        kept.write_bytes(kept.read_bytes()[:100])
+        jax.clear_caches()
+        third = train_agents(config, seeds=2)
+        np.testing.assert_array_equal(third.metrics["return"], first.metrics["return"])
+        assert not kept.exists()
+    devices = jax.devices()
+    other = make_config("cartpole", overrides={**TINY_DDQN, "method": "true-state", "lr": 3e-4})
+    keys = {executable_cache.program_key(c, size, devices, options)
+            for c, size, options in ((config, 2, None), (other, 2, None), (config, 4, None),
+                                     (config, 2, {"xla_gpu_deterministic_ops": True}))}
+    assert len(keys) == 4 and executable_cache.program_key(config, 2, devices, None) in keys

@@ -11,7 +11,8 @@ from __future__ import annotations
 
 from typing import NamedTuple
 
-from psrl_jax.config import Config, ConfigError, make_config
+from psrl_jax.agents import agent_grid
+from psrl_jax.config import Config, ConfigError, HParams, make_config
 
 ENVS = ("acrobot", "cartpole", "mountaincar", "pendulum", "cartpole-continuous", "reacher")  # Figures 2, 3 order
 TITLES = {"acrobot": "Acrobot", "cartpole": "CartPole", "mountaincar": "Mountain Car", "pendulum": "Pendulum",
@@ -24,8 +25,11 @@ PROBE_SEED = 1  # picks the probe's episodes
 EXPLAIN_EPISODES = 32  # episodes per agent for psrl_jax.explain's trees: half fit them, half score them
 EXPLAIN_DEPTH = 3  # the distilled tree's largest depth (depths 1 to 8 are scored as well)
 EXPLAIN_SEED = 2  # picks the explanation's episodes
-EXPLAIN_DAGGER = 0  # rounds of DAgger for the trees (psrl_jax.explain --dagger); 0: the agents' own episodes
+EXPLAIN_DAGGER = 3  # rounds of DAgger for the trees (psrl_jax.explain --dagger); 0: the agents' own episodes
 SEEDS = 8  # seeds per method and grid point, unless asked otherwise
+TUNE_SEEDS = 3  # seeds per point of a method's tuning sweep (psrl_jax.tune) ...
+TUNE_BASE_SEED = 100  # ... from this seed: apart from the grid's, which start at 0
+TUNE_LR_FACTORS = (1 / 3, 1.0, 3.0)  # a tuning sweep's learning rates: the config's times these
 # config keys that may differ within an experiment: when a run is saved (runner.run_agents), and
 # whether its kernels sum in a fixed order (programs.compiler_options), never what it computes
 HOW_RUN = ("checkpoint_every", "deterministic")
@@ -35,6 +39,27 @@ class Cell(NamedTuple):
     name: str  # the folder under out/<env>/
     config: Config
     grid: dict  # traced hyperparameters -> values, vmapped (agents.agent_grid)
+    e2e: dict = {}  # psrl cell: traced values of its beta-0 agents, E2E-(K+n), set apart (the e2e-bottleneck method's)
+
+
+def cell_agents(cell: Cell, seeds: int) -> list[dict]:
+    """The cell's agents: agent_grid of its grid, each also holding the keys of `cell.e2e`: those
+    values where beta is 0, the config's elsewhere."""
+    agents = agent_grid(cell.config, cell.grid, seeds)
+    own = {k: getattr(cell.config, k) for k in cell.e2e}
+    return [{**a, **(cell.e2e if a["beta"] == 0 else own)} for a in agents]
+
+
+def e2e_values(env: str, overrides: dict, config: Config) -> dict:
+    """The traced values that the e2e-bottleneck method's config (its `methods:` section) sets apart
+    from `config`, the psrl cell's: what its E2E-(K+n) agents train with."""
+    apart = make_config(env, overrides={**overrides, "method": "e2e-bottleneck"})
+    differ = [k for k in Config.__dataclass_fields__ if getattr(apart, k) != getattr(config, k)]
+    fixed = [k for k in differ if k not in HParams.__dataclass_fields__ and k not in ("method", "beta")]
+    if fixed:
+        raise ConfigError(f"{env}: the psrl cell's E2E-(K+n) agents share its program, so the e2e-bottleneck "
+                          f"method's values may differ from psrl's in traced keys alone, not in {', '.join(fixed)}")
+    return {k: getattr(apart, k) for k in differ if k in HParams.__dataclass_fields__ and k not in ("k", "beta")}
 
 
 def cells(env: str, overrides: dict) -> list[Cell]:
@@ -48,10 +73,12 @@ def cells(env: str, overrides: dict) -> list[Cell]:
     def config(method):
         return make_config(env, overrides={**overrides, "method": method})
 
-    asym = "adqn" if base.algo == "ddqn" else "appo"
+    asym = asym_method(base.algo)
     fracs = {"pretrain_frac": list(FRACS)}
+    psrl = config("psrl")
     return [Cell("true-state", config("true-state"), {}), Cell("e2e", config("e2e"), {}),
-            Cell("psrl", config("psrl"), {"k": [k for k in KS if k <= base.k_max], "beta": [0.0, base.beta]}),
+            Cell("psrl", psrl, {"k": [k for k in KS if k <= base.k_max], "beta": [0.0, psrl.beta]},
+                 e2e_values(env, overrides, psrl)),
             Cell(asym, config(asym), {}), Cell("repr-first", config("repr-first"), fracs),
             Cell("policy-first", config("policy-first"), fracs)]
 
@@ -65,6 +92,11 @@ def method_label(cell: str, agent: dict) -> str:
     if cell in ("repr-first", "policy-first"):
         return f"{cell} {100 * float(agent['pretrain_frac']):g}%"
     return {"true-state": "true-state", "e2e": "E2E", "adqn": "ADQN", "appo": "APPO"}[cell]
+
+
+def asym_method(algo: str) -> str:
+    """The asymmetric baseline's method (and cell) for `algo`."""
+    return "adqn" if algo == "ddqn" else "appo"
 
 
 def asym_label(algo: str) -> str:

@@ -17,11 +17,10 @@ from pathlib import Path
 from typing import Callable
 
 from psrl_jax import explanation, memory, programs as compiled, runner, state_probe
-from psrl_jax.agents import agent_grid
 from psrl_jax.config import Config, ConfigError, method_keys, to_dict
 from psrl_jax.errors import RunFailed
 from psrl_jax.experiment import (CELLS, ENVS, EXPLAIN_DAGGER, EXPLAIN_DEPTH, EXPLAIN_EPISODES, EXPLAIN_SEED, HOW_RUN,
-                                 PROBE_EPISODES, PROBE_SEED, Cell, cells)
+                                 PROBE_EPISODES, PROBE_SEED, Cell, cell_agents, cells)
 from psrl_jax.observers import Observer, ProgressBar, RunResult
 from psrl_jax.outputs import format_summary, summarise
 from psrl_jax.run_folder import ResultsFolder, RunFolder
@@ -126,7 +125,7 @@ def experiment_cells(env_names: list[str], seeds: int, out: str | Path, override
     if seeds < 1:
         raise ConfigError(f"--seeds must be >= 1; got {seeds}")
     results = ResultsFolder(out)
-    plans = {env: [(cell, agent_grid(cell.config, cell.grid, seeds))
+    plans = {env: [(cell, cell_agents(cell, seeds))
                    for cell in select(env, cells(env, dict(overrides or {})), cell_names)] for env in env_names}
     for env, planned in plans.items():
         for cell, agents in planned:

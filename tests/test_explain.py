@@ -17,7 +17,7 @@ from conftest import TINY_DDQN, sets
 from PIL import Image
 
 import psrl_jax
-from psrl_jax import explain, explanation, reproduction, train
+from psrl_jax import experiment, explain, explanation, reproduction, train
 from psrl_jax.agents import agent_hparams
 from psrl_jax.config import ConfigError, make_config
 from psrl_jax.decision_tree import Tree, fit_tree, predict, stack_trees, tree_arrays, tree_rules
@@ -262,6 +262,7 @@ def test_the_reproduction_explains_the_psrl_cell_and_reports_its_trees(run, tmp_
     reproduction.explain_env(results, "cartpole")
     rows = explanation.read_explanation(results.cell("cartpole", "psrl").path)["agents"]
     assert [(r["k"], r["beta"]) for r in rows] == [(0, 0.0), (0, 1.0)] and rows[0]["episodes"] == 32
+    assert {r["tree"]["dagger"] for r in rows} == {experiment.EXPLAIN_DAGGER}
     assert [r["reads"] for r in rows] == ["an unsupervised bottleneck", "g(o)"]
     assert rows[0]["inputs"][:4] == ["z1", "z2", "z3", "z4"] and rows[0]["head_matches"] == 1.0  # no names
     (table,) = distilled_table({"cartpole": read_env(results, "cartpole")})

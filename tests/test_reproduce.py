@@ -20,7 +20,7 @@ import pytest
 
 from conftest import TINY_DDQN, sets
 
-from psrl_jax import checkpoint, experiment, report, reproduce, runner, state_probe
+from psrl_jax import checkpoint, experiment, report, reproduce, reproduction, runner, state_probe
 from psrl_jax.agents import agent_hparams
 from psrl_jax.config import DEFAULT_ALGO, make_config
 from psrl_jax.report import statistics
@@ -45,7 +45,9 @@ def grid(tmp_path_factory):
     """-> (out folder, CLI arguments) of the shared run."""
     out = tmp_path_factory.mktemp("reproduce") / "results"
     args = ["--envs", "cartpole", "--seeds", "2", "--out", str(out), "--no-progress", *SETS]
-    code, printed = _main(args)
+    with pytest.MonkeyPatch.context() as patch:  # the trees without DAgger here: test_explain.py runs it
+        patch.setattr(reproduction, "EXPLAIN_DAGGER", 0)
+        code, printed = _main(args)
     assert code == 0, printed
     return out, args
 

@@ -123,7 +123,7 @@ def sections(tuning: dict, env: str) -> dict[str, dict]:
 
 def section_yaml(chosen: dict[str, dict]) -> str:
     """A `methods:` block: one line per method, its values in flow style."""
-    lines = [f"{METHOD_SECTION}:   # chosen by python -m psrl_jax.tune (docs/tuning.md)"]
+    lines = [f"{METHOD_SECTION}:   # chosen by python -m psrl_jax.tune (docs/sweeps.md)"]
     for name, values in chosen.items():
         inner = ", ".join(f"{k}: {_number(v)}" for k, v in values.items())
         lines.append(f"  {name}: {{{inner}}}")

@@ -21,6 +21,9 @@ from psrl_jax.envs import base
 
 SMALL = {"image_size": 16, "frame_stack": 2}
 EPISODE = 3  # a time limit short enough that every env ends episodes in a few steps
+# the wrappers are the same for every env; the Reacher (an MJX compile of tens of seconds on a CPU) goes
+# through one of them, test_gymnasium_make_reset_step_render
+CLASSIC = [name for name in envs.names() if name != "reacher"]
 
 
 def short(env):
@@ -172,7 +175,7 @@ def test_register_is_explicit_and_harmless_twice(registered):
     assert obs.shape == (4, 16, 16) and env.step(jax.random.key(1), state, 0, params)[0].shape == (4, 16, 16)
 
 
-@pytest.mark.parametrize("name", envs.names())
+@pytest.mark.parametrize("name", CLASSIC)
 def test_gymnax_log_and_flatten_wrappers(name):
     env = envs.make(name, **SMALL)
     params, space, B, T = short(env), env.action_space(), 2, 2 * EPISODE + 1
@@ -249,7 +252,7 @@ def test_gymnasium_make_reset_step_render(name, registered):
     assert not [str(w.message) for w in caught if "WARN:" in str(w.message)]  # Gymnasium's checker
 
 
-@pytest.mark.parametrize("name", envs.names())
+@pytest.mark.parametrize("name", CLASSIC)
 def test_gymnasium_make_vec(name, registered):
     n, pixel = 3, envs.make(name, **SMALL)
     draw = jax.jit(pixel.render_env_state)

@@ -12,6 +12,7 @@ import psrl_jax
 from psrl_jax import checkpoint, compilation_cache, envs, runner
 from psrl_jax.config import Config, ConfigError, check_env, config_from_flags, describe_keys, parse_overrides
 from psrl_jax.errors import Interrupted, RunFailed
+from psrl_jax.experiment import ENVS
 from psrl_jax.loggers import LOGGERS, make_loggers
 from psrl_jax.methods import METHODS
 from psrl_jax.observers import Observer, Observers, ProgressBar, RunResult
@@ -48,6 +49,30 @@ def parser(prog: str, description: str, **options) -> argparse.ArgumentParser:
                    help=f"compile every program afresh: keep none in the compilation cache (default "
                         f"{compilation_cache.default_folder()}; ${compilation_cache.ENV_VAR}=off or a folder)")
     return p
+
+
+def experiment_parser(prog: str, description: str) -> argparse.ArgumentParser:
+    """`parser` with the flags of a command over the paper's envs (reproduce, tune): --envs, --set,
+    --total-steps, --no-progress (read back by `experiment_args`)."""
+    p = parser(prog, description)
+    p.add_argument("--envs", default=",".join(ENVS), help=f"comma list of envs (default all: {','.join(ENVS)})")
+    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                   help="override a config key for every env and method (repeatable)")
+    p.add_argument("--total-steps", type=int, default=None, help="env steps per agent (default: each env's config)")
+    p.add_argument("--no-progress", action="store_true", help="no progress bars")
+    return p
+
+
+def experiment_args(a) -> tuple[list[str], dict]:
+    """The envs of `experiment_parser`'s --envs, each checked, and the overrides of --set and
+    --total-steps. ConfigError for an unknown env or a bad --set."""
+    names = [e.strip() for e in a.envs.split(",") if e.strip()]
+    for name in names or [a.envs]:
+        check_env(name)
+    overrides = parse_overrides(a.set)
+    if a.total_steps is not None:
+        overrides["total_steps"] = a.total_steps
+    return names, overrides
 
 
 @contextlib.contextmanager

@@ -38,24 +38,19 @@ import time
 import jax
 
 from psrl_jax import cli, reproduction
-from psrl_jax.config import ConfigError, check_env, parse_overrides
+from psrl_jax.config import ConfigError
 from psrl_jax.errors import Interrupted
-from psrl_jax.experiment import CELLS, ENVS, SEEDS
+from psrl_jax.experiment import CELLS, SEEDS
 from psrl_jax.report import write_results
 from psrl_jax.run_folder import ResultsFolder
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = cli.parser("python -m psrl_jax.reproduce", description=__doc__.split("\n")[0])
-    p.add_argument("--envs", default=",".join(ENVS), help=f"comma list of envs (default all: {','.join(ENVS)})")
+    p = cli.experiment_parser("python -m psrl_jax.reproduce", description=__doc__.split("\n")[0])
     p.add_argument("--seeds", type=int, default=None, help=f"seeds per method and grid point, vmapped (default {SEEDS})")
     p.add_argument("--out", default="results", help="output folder (default results/)")
     p.add_argument("--cells", default=None, help=f"comma list of cells to run (default all: {', '.join(CELLS)}; "
                    "adqn is the DDQN envs', appo the PPO envs')")
-    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
-                   help="override a config key for every env and method (repeatable)")
-    p.add_argument("--total-steps", type=int, default=None, help="env steps per agent (default: each env's config)")
-    p.add_argument("--no-progress", action="store_true", help="no progress bars")
     p.add_argument("--dry-run", action="store_true",
                    help="print what a run would do with each cell (skip, resume, train; agents, memory), or which "
                         "cells --merge would copy, and exit")
@@ -72,13 +67,8 @@ def main(argv=None) -> int:
 
 
 def _reproduce(a, cache: str) -> int:
-    names = [e.strip() for e in a.envs.split(",") if e.strip()]
     try:
-        for name in names or [a.envs]:
-            check_env(name)
-        overrides = parse_overrides(a.set)
-        if a.total_steps is not None:
-            overrides["total_steps"] = a.total_steps
+        names, overrides = cli.experiment_args(a)
         cells = None if a.cells is None else [c.strip() for c in a.cells.split(",")]
         seeds = SEEDS if a.seeds is None else a.seeds  # None tells --merge that none was given
         t0 = time.perf_counter()

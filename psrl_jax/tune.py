@@ -23,24 +23,19 @@ from pathlib import Path
 import jax
 
 from psrl_jax import cli, memory, tuning
-from psrl_jax.config import METHOD_SECTION, ConfigError, check_env, env_config_path, load_yaml, parse_overrides
+from psrl_jax.config import METHOD_SECTION, ConfigError, env_config_path, load_yaml
 from psrl_jax.errors import Interrupted
-from psrl_jax.experiment import ENVS, TUNE_SEEDS
+from psrl_jax.experiment import TUNE_SEEDS
 from psrl_jax.run_folder import write_text
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = cli.parser("python -m psrl_jax.tune", description=__doc__.split("\n")[0])
-    p.add_argument("--envs", default=",".join(ENVS), help=f"comma list of envs (default all: {','.join(ENVS)})")
+    p = cli.experiment_parser("python -m psrl_jax.tune", description=__doc__.split("\n")[0])
     p.add_argument("--methods", default=None, help="comma list of methods to tune (default all five of each env's)")
     p.add_argument("--seeds", type=int, default=TUNE_SEEDS, help=f"seeds per point (default {TUNE_SEEDS})")
     p.add_argument("--out", default="results/tuning", help="output folder (default results/tuning/)")
-    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
-                   help="override a config key for every env and method (repeatable)")
-    p.add_argument("--total-steps", type=int, default=None, help="env steps per agent (default: each env's config)")
     p.add_argument("--write-configs", action="store_true",
                    help="write each env's chosen values into the methods: section of its config file")
-    p.add_argument("--no-progress", action="store_true", help="no progress bars")
     p.add_argument("--dry-run", action="store_true", help="print each sweep's agents and memory plan, and exit")
     return p
 
@@ -52,13 +47,8 @@ def main(argv=None) -> int:
 
 
 def _tune(a, cache: str) -> int:
-    names = [e.strip() for e in a.envs.split(",") if e.strip()]
     try:
-        for name in names or [a.envs]:
-            check_env(name)
-        overrides = parse_overrides(a.set)
-        if a.total_steps is not None:
-            overrides["total_steps"] = a.total_steps
+        names, overrides = cli.experiment_args(a)
         methods = None if a.methods is None else [m.strip() for m in a.methods.split(",") if m.strip()]
         if a.dry_run:
             for env, name, config, _, agents, folder in tuning.plan(names, a.out, a.seeds, overrides, methods):

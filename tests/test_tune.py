@@ -11,7 +11,6 @@ import contextlib
 import csv
 import io
 import json
-import shutil
 from collections import defaultdict
 
 import numpy as np
@@ -148,4 +147,3 @@ def test_a_dry_run_plans_each_sweep_and_writes_nothing(tmp_path):
     lines = printed.strip().splitlines()
     assert [line.split(" -> ")[0] for line in lines] == [f"pendulum / {m}" for m in tuning.tuned_methods("ppo")]
     assert all("18 agent(s)" in line for line in lines)
-    shutil.rmtree(tmp_path, ignore_errors=True)

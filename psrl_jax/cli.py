@@ -55,7 +55,7 @@ def experiment_parser(prog: str, description: str) -> argparse.ArgumentParser:
     """`parser` with the flags of a command over the paper's envs (reproduce, tune): --envs, --set,
     --total-steps, --no-progress (read back by `experiment_args`)."""
     p = parser(prog, description)
-    p.add_argument("--envs", default=",".join(ENVS), help=f"comma list of envs (default all: {','.join(ENVS)})")
+    p.add_argument("--envs", default=None, help=f"comma list of envs (default all: {','.join(ENVS)})")
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                    help="override a config key for every env and method (repeatable)")
     p.add_argument("--total-steps", type=int, default=None, help="env steps per agent (default: each env's config)")
@@ -63,9 +63,11 @@ def experiment_parser(prog: str, description: str) -> argparse.ArgumentParser:
     return p
 
 
-def experiment_args(a) -> tuple[list[str], dict]:
-    """The envs of `experiment_parser`'s --envs, each checked, and the overrides of --set and
-    --total-steps. ConfigError for an unknown env or a bad --set."""
+def experiment_args(a, envs=ENVS) -> tuple[list[str], dict]:
+    """The envs of `experiment_parser`'s --envs (not given: `envs`), each checked, and the overrides of
+    --set and --total-steps. ConfigError for an unknown env or a bad --set."""
+    if a.envs is None:
+        a.envs = ",".join(envs)
     names = [e.strip() for e in a.envs.split(",") if e.strip()]
     for name in names or [a.envs]:
         check_env(name)

@@ -83,6 +83,12 @@ def cells(env: str, overrides: dict) -> list[Cell]:
             Cell("policy-first", config("policy-first"), fracs)]
 
 
+def marked_envs() -> list[str]:
+    """The envs whose configs show the last action in each frame (last_action: true), which the
+    paper's observations do not: those that `psrl_jax.reproduce --unmarked` runs again without it."""
+    return [env for env in ENVS if make_config(env).last_action]
+
+
 def method_label(cell: str, agent: dict) -> str:
     """The paper's name of a cell's agent: PSRL-K / E2E-(K+n) in the psrl cell (by beta),
     "repr-first 50%" for the two-stage methods, else E2E, ADQN, APPO, true-state."""

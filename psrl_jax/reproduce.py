@@ -6,6 +6,7 @@
     python -m psrl_jax.reproduce --envs reacher --cells psrl     # one cell first: Table 1's, probed
     python -m psrl_jax.reproduce --dry-run --out results/       # what a run would skip, resume and train
     python -m psrl_jax.reproduce --merge machine-a/results machine-b/results --out results/   # parts made one
+    python -m psrl_jax.reproduce --unmarked --out results/      # both CartPoles again, frames without the marker
 
 Per env, six cells (experiment.py; `--cells` picks some), each one compiled program vmapped over
 seeds (and its grid), each a training run folder out/<env>/<cell>/ as `psrl_jax.train` writes it.
@@ -27,6 +28,9 @@ report by `psrl_jax.report`):
 Figures and rows cover every env folder under out, not only the envs of this invocation.
 `--merge DIR ...` trains nothing: it copies the finished cells of other results folders into out
 (reproduction.merge), then writes the figures, table and report of everything there.
+`--unmarked` runs (or merges) the grid of the envs whose configs set last_action (both CartPoles)
+again without the marker, as the paper observes them, into out/unmarked/, a results folder of its
+own; out/report.md then sets it beside the marked grid.
 """
 
 from __future__ import annotations
@@ -34,13 +38,14 @@ from __future__ import annotations
 import argparse
 import sys
 import time
+from pathlib import Path
 
 import jax
 
 from psrl_jax import cli, reproduction
 from psrl_jax.config import ConfigError
 from psrl_jax.errors import Interrupted
-from psrl_jax.experiment import CELLS, SEEDS
+from psrl_jax.experiment import CELLS, ENVS, SEEDS, marked_envs
 from psrl_jax.report import write_results
 from psrl_jax.run_folder import ResultsFolder
 
@@ -57,7 +62,23 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--merge", nargs="+", default=None, metavar="DIR",
                    help="train nothing: copy the finished cells of these results folders (of --envs and --cells) "
                         "into --out, then write the results of everything there")
+    p.add_argument("--unmarked", action="store_true",
+                   help="the grid without the last-action marker (last_action=false) into OUT/unmarked/, of the "
+                        f"envs whose configs set it (default: {', '.join(marked_envs())}); out/report.md sets it "
+                        "beside the marked grid")
     return p
+
+
+def unmarked_overrides(names: list[str], overrides: dict) -> dict:
+    """--unmarked's override, last_action=false, for envs whose configs set the marker. Raises ConfigError."""
+    if "last_action" in overrides:
+        raise ConfigError("--unmarked sets last_action=false itself; leave it out of --set")
+    marked = marked_envs()
+    for name in names:
+        if name not in marked:
+            raise ConfigError(f"--unmarked: {name}'s config shows no last-action marker, so its grid is the "
+                              f"paper's already; envs with the marker: {', '.join(marked)}")
+    return {"last_action": False}
 
 
 def main(argv=None) -> int:
@@ -68,26 +89,30 @@ def main(argv=None) -> int:
 
 def _reproduce(a, cache: str) -> int:
     try:
-        names, overrides = cli.experiment_args(a)
+        names, overrides = cli.experiment_args(a, marked_envs() if a.unmarked else ENVS)
         cells = None if a.cells is None else [c.strip() for c in a.cells.split(",")]
         seeds = SEEDS if a.seeds is None else a.seeds  # None tells --merge that none was given
+        grid = ResultsFolder(a.out).unmarked if a.unmarked else Path(a.out)  # the folder this run fills
         t0 = time.perf_counter()
         if a.merge is not None:
             if overrides or a.seeds is not None:
                 raise ConfigError("--merge trains nothing: it takes --envs, --cells and --out, "
                                   "not --seeds, --set or --total-steps")
             reproduction.check_cells(cells or [])
-            merged = reproduction.merge(a.merge, a.out, names, cells, copy=not a.dry_run)
+            merged = reproduction.merge(a.merge, grid, names, cells, copy=not a.dry_run)
             if a.dry_run:
-                print(f"would merge {len(merged)} cell(s) into {a.out}/: {', '.join(merged)}")
+                print(f"would merge {len(merged)} cell(s) into {grid}/: {', '.join(merged)}")
                 return 0
             done = f"merged {len(merged)} cell(s) ({', '.join(merged)})"
-        elif a.dry_run:
-            print(reproduction.format_cells(reproduction.experiment_cells(names, seeds, a.out, overrides, cells), a.out))
-            return 0
         else:
+            if a.unmarked:
+                overrides = {**overrides, **unmarked_overrides(names, overrides)}
+            if a.dry_run:
+                print(reproduction.format_cells(reproduction.experiment_cells(names, seeds, grid, overrides, cells),
+                                                grid))
+                return 0
             print(cache, flush=True)
-            reproduction.run_experiment(names, seeds, a.out, overrides, cells, not a.no_progress)
+            reproduction.run_experiment(names, seeds, grid, overrides, cells, not a.no_progress)
             done = f"{len(names)} env(s) in {time.perf_counter() - t0:.0f} s"
     except ConfigError as e:
         print(f"error: {e}", file=sys.stderr)
@@ -101,7 +126,7 @@ def _reproduce(a, cache: str) -> int:
         return 130
     if jax.process_index() != 0:  # one process of a multi-host run writes the files
         return 0
-    results = ResultsFolder(a.out)
+    results = ResultsFolder(grid)
     try:
         written = write_results(a.out)
     except ConfigError as e:  # a cell's file that does not read (files.BrokenFile): one line

@@ -501,6 +501,7 @@ class ResultsFolder:
         self.table1_dims_csv = self.path / "table1_dims.csv"
         self.table1_md = self.path / "table1.md"
         self.report_file = self.path / "report.md"
+        self.unmarked = self.path / "unmarked"  # the grid again without the last-action marker: a ResultsFolder
 
     def cell(self, env: str, cell: str) -> RunFolder:
         return RunFolder(self.path / env / cell)

@@ -270,8 +270,13 @@ def test_the_reproduction_explains_the_psrl_cell_and_reports_its_trees(run, tmp_
         assert table[f"{prefix}_seeds"] == 1 and table[f"{prefix}_tree_return_mean"] == row["tree"]["return"]
         assert table[f"{prefix}_fidelity_mean"] == row["tree"]["fidelity"] and table[f"{prefix}_return_std"] == 0
         assert table[f"{prefix}_within_depth"] == row["smallest_depth_within"]  # one seed: its own
-    line = distilled_section({"cartpole": read_env(results, "cartpole")}).splitlines()[-1]
-    assert line.startswith(f"| CartPole | 1 | {rows[1]['return']:.4g} +- 0 | ")
+    section = distilled_section({"cartpole": read_env(results, "cartpole")})
+    assert section.splitlines()[-1].startswith(f"| CartPole | 1 | {rows[1]['return']:.4g} +- 0 | ")
+    assert f"The trees are refitted over {experiment.EXPLAIN_DAGGER} rounds of DAgger" in section  # as recorded
+    once = read_env(results, "cartpole")
+    for row in once["explain"]:
+        row["tree"]["dagger"] = 0  # as a run without DAgger records it
+    assert "DAgger" not in distilled_section({"cartpole": once})
 
 
 def test_bad_input_gets_one_line_that_names_the_problem(run, tmp_path, capsys):

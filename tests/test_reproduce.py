@@ -98,7 +98,9 @@ def test_every_output_is_written(grid):
     assert "## PSRL-0's g per dimension of s" in table1_md and "| CartPole | theta_dot | 2 |" in table1_md
     report = (out / "report.md").read_text()
     assert [h for h in re.findall(r"^## (.+?)(?: \(|$)", report, re.M)] == \
-        ["Summary"] + [experiment.TITLES[e] for e in experiment.ENVS] + ["Table 1", "Timing"]
+        ["Summary"] + [experiment.TITLES[e] for e in experiment.ENVS] + ["Without the last-action marker", "Table 1",
+                                                                           "Timing"]
+    assert "on CartPole each frame also shows the action that led to it" in report  # the config's marker, stated
     verdict = r"\| (agrees|does not agree|inconclusive|no signal|not run) \|$"
     claims = [c for env in experiment.ENVS for part in paper_claims(env, DEFAULT_ALGO[env]).values()
               for c in part]
@@ -417,7 +419,43 @@ def test_a_grid_run_in_two_parts_merges_into_the_grid_run_whole(grid, tmp_path, 
     assert sorted(merged.rglob("*")) == before  # refused before anything was copied
 
 
+def _auc_final(folder) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+    """By hand from a one-method cell's metrics.csv: -> (AUC per seed, final return per seed)."""
+    rows = list(csv.DictReader(open(folder / "metrics.csv")))
+    returns = np.array([[float(r["return"]) for r in rows if r["agent"] == agent]
+                        for agent in sorted({r["agent"] for r in rows})])
+    return returns.mean(1), returns[:, -1]
+
+
+def test_the_grid_without_the_marker_is_reported_beside_the_marked_one(grid, tmp_path):
+    out, _ = grid
+    copy = tmp_path / "results"
+    shutil.copytree(out, copy, ignore=shutil.ignore_patterns("checkpoint"))
+    code, printed = _main(["--unmarked", "--cells", "true-state", "--seeds", "2", "--out", str(copy),
+                           "--no-progress", *SETS])
+    assert code == 0, printed
+    assert "last_action: false" in (copy / "unmarked" / "cartpole" / "true-state" / "config.yaml").read_text()
+    assert "last_action: true" in (copy / "cartpole" / "true-state" / "config.yaml").read_text()
+    assert not (copy / "unmarked" / "cartpole" / "psrl").exists()  # the cells asked for alone
+    assert "without the last-action marker" in (copy / "unmarked" / "report.md").read_text()  # its own report
+    report = (copy / "report.md").read_text()
+    section = report.split("## Without the last-action marker\n")[1].split("\n## ")[0]
+    numbers = [_auc_final(folder / "cartpole" / "true-state") for folder in (copy, copy / "unmarked")]
+    row = " | ".join(f"{v.mean():.4g} +- {v.std():.4g}" for pair in numbers for v in pair)
+    assert f"| true-state | {row} |" in section
+    assert "| PSRL-0 |" not in section and "| E2E |" not in section  # not run without the marker
+    verdicts = re.findall(r"^\| .+ \| (agrees|does not agree|inconclusive|no signal|not run) \| "
+                          r"(agrees|does not agree|inconclusive|no signal|not run) \|$", section, re.M)
+    assert len(verdicts) == sum(map(len, paper_claims("cartpole", "ddqn").values()))
+    # "clear advantage in the knowledge of true state": true-state against PSRL-0, which did not run unmarked
+    truth = re.search(r"^\| in this domain there is a clear advantage in the knowledge of true state \| (.+) \| (.+) \|$",
+                      section, re.M)
+    assert truth[1] != "not run" and truth[2] == "not run"
+
+
 @pytest.mark.parametrize("args,message", [
+    (["--unmarked", "--envs", "acrobot"], "--unmarked: acrobot's config shows no last-action marker"),
+    (["--unmarked", "--set", "last_action=true"], "--unmarked sets last_action=false itself"),
     (["--envs", "cartpole,pong"], "unknown env 'pong'; valid envs: cartpole, cartpole-continuous"),
     (["--envs", ""], "unknown env ''"),
     (["--seeds", "0"], "--seeds must be >= 1; got 0"),

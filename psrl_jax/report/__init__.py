@@ -20,13 +20,22 @@ from psrl_jax.report.table1 import table1, table1_dims, write_table1
 from psrl_jax.run_folder import ResultsFolder, write_text
 
 
-def write_results(out: str | Path) -> list[Path]:
-    """Figures, Table 1 and the report from every env folder under `out`. -> the files written."""
-    results = ResultsFolder(out)
+def read_results(results: ResultsFolder) -> dict[str, dict]:
+    """read_env of every env under `results` that has a finished cell, in the paper's order."""
     data = {env: read_env(results, env) for env in ENVS if results.has_env(env)}
-    data = {env: d for env, d in data.items() if d["curves"]}
-    written = write_figures(data, results)
+    return {env: d for env, d in data.items() if d["curves"]}
+
+
+def write_results(out: str | Path) -> list[Path]:
+    """Figures, Table 1 and the report from every env folder under `out`, and likewise those of its
+    grid without the last-action marker (out/unmarked/), whose numbers the report sets beside the
+    marked ones. -> the files written."""
+    results = ResultsFolder(out)
+    unmarked = ResultsFolder(results.unmarked)
+    written = write_results(unmarked.path) if read_results(unmarked) else []
+    data = read_results(results)
+    written += write_figures(data, results)
     table = table1(data)
     write_table1(table, table1_dims(data), results)
-    write_text(results.report_file, report(data, table, results.load_timing()))
+    write_text(results.report_file, report(data, table, results.load_timing(), read_results(unmarked)))
     return [*written, results.table1_csv, results.table1_dims_csv, results.table1_md, results.report_file]

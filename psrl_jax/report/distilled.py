@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from psrl_jax.experiment import ENVS, EXPLAIN_DAGGER, EXPLAIN_DEPTH, TITLES
+from psrl_jax.experiment import ENVS, EXPLAIN_DEPTH, TITLES
 from psrl_jax.explanation import DEPTH_SCAN, smallest_within
 from psrl_jax.report.table1 import pm
 
@@ -70,15 +70,27 @@ def distilled_markdown(rows: list[dict]) -> str:
     return "\n".join(lines) + "\n"
 
 
+def _dagger_note(data: dict[str, dict]) -> str:
+    """How the trees were fitted, as their explain.json rows record it: the rounds of DAgger per env."""
+    rounds = {env: max(r["tree"].get("dagger", 0) for r in d["explain"]) for env, d in data.items() if d.get("explain")}
+    used = sorted(set(rounds.values()) - {0})
+    if not used:
+        return ""
+    which = "The trees are" if all(rounds.values()) else "The trees of " + ", ".join(
+        TITLES[env] for env in ENVS if rounds.get(env)) + " are"
+    rest = "" if all(rounds.values()) else " The others are fitted once, on the agent's own episodes."
+    return (f"{which} refitted over {' or '.join(map(str, used))} rounds of DAgger with VIPER's weights (each tree "
+            "acts, the agent labels the states it meets, weighted by its margin) and, per depth, the round whose "
+            f"tree returns most on other episodes is kept.{rest} ")
+
+
 def distilled_section(data: dict[str, dict]) -> str:
     """report.md's paragraph on the distilled trees, with the table."""
     return (f"**Distilled policies** (`python -m psrl_jax.explain`): a decision tree of depth at most {EXPLAIN_DEPTH} "
             "fitted from the agent's g(o) to its actions on half of its episodes; its fidelity is the share of steps "
             "of the other half where it acts as the agent (R^2 of the mean action for PPO), and its return is that "
             "of the tree acting as the policy on g(o) from pixels, from the agent's starting states. "
-            + (f"The trees are refitted over {EXPLAIN_DAGGER} rounds of DAgger with VIPER's weights (each tree acts, the "
-               "agent labels the states it meets, weighted by its margin) and, per depth, the round whose tree returns "
-               "most on other episodes is kept. " if EXPLAIN_DAGGER else "") + "For "
+            + _dagger_note(data) + "For "
             "E2E-(0+n) the tree splits on the unsupervised bottleneck, whose dimensions have no names. 'Within "
             f"10%': the smallest depth up to {DEPTH_SCAN} whose tree's mean return over seeds is at least the agents' "
             "mean return less 10% of its size. Mean +- std over seeds.\n\n" + distilled_markdown(distilled_table(data)))

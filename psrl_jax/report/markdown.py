@@ -9,6 +9,7 @@ from psrl_jax.config import DEFAULT_ALGO
 from psrl_jax.experiment import ENVS, TITLES, asym_label
 from psrl_jax.report.claims import EQUIVALENCE_MARGIN, RETURN_RANGE, paper_claims
 from psrl_jax.report.distilled import distilled_section
+from psrl_jax.report.marker import marker_section, observations_note
 from psrl_jax.report.statistics import iqm_interval
 from psrl_jax.report.table1 import pm, table1_markdown
 from psrl_jax.report.verdicts import scored, verdict
@@ -71,10 +72,12 @@ def _agreeing(verdicts: list[str]) -> str:
     return f"{verdicts.count('agrees')} of {len(verdicts)}" + (f" ({', '.join(others)})" if others else "")
 
 
-def report(data: dict[str, dict], table: list[dict], timing: dict) -> str:
+def report(data: dict[str, dict], table: list[dict], timing: dict, unmarked: dict[str, dict] | None = None) -> str:
     """report.md: how many of the claims tested agree, per env and section; then per env (in the
     paper's order, every env of the paper, run or not) our numbers and each claim with its verdict;
-    Table 1; timing."""
+    the grid without the last-action marker beside the marked one (`unmarked`: env -> read_env, of the
+    envs run again without it); Table 1; timing."""
+    unmarked = unmarked or {}
     devices = sorted({d["device"] for d in data.values() if d["device"]})
     text = [
         "# psrl-jax against the paper, env by env\n",
@@ -101,7 +104,8 @@ def report(data: dict[str, dict], table: list[dict], timing: dict) -> str:
         "trained by RL alone (beta = 0).",
         "- AUC IQM: the interquartile mean over seeds, with a 95% percentile interval over "
         "2,000 bootstrap resamples of the seeds; across envs, of the AUC scaled to each env's return range, "
-        "the seeds resampled within each env (stratified).\n",
+        "the seeds resampled within each env (stratified).",
+        observations_note(data) + "\n",
         "With few seeds or short budgets the verdicts say little (the paper gives neither its seeds nor its "
         "budgets).\n"]
     algos = {env: data[env]["algo"] if env in data else DEFAULT_ALGO[env] for env in ENVS}
@@ -145,6 +149,8 @@ def report(data: dict[str, dict], table: list[dict], timing: dict) -> str:
             for claim, result, numbers in claims:
                 text.append(f"| {claim.text} | {numbers} | {result} |")
             text.append("")
+    if unmarked or any(d.get("last_action") for d in data.values()):
+        text.append(marker_section(data, unmarked))
     text.append("## Table 1\n\n" + (table1_markdown(table) if table else "Not run.\n"))
     text.append(distilled_section(data))
     text.append("## Timing\n\nWall time of each cell (the invocations that trained it), compile and training "

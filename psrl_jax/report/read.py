@@ -35,11 +35,11 @@ def read_cell(folder: RunFolder, cell: str) -> dict[str, dict]:
 
 
 def read_env(results: ResultsFolder, env: str) -> dict:
-    """Everything written for one env: {"env", "algo", "total_steps", "device", "curves": label ->
+    """Everything written for one env: {"env", "algo", "total_steps", "device", "last_action", "curves": label ->
     read_cell's curve (finished cells only), "probe": the psrl cell's probe rows or None, "explain":
     its explain.json rows (explanation.py) or None}."""
     data = {"env": env, "curves": {}, "probe": None, "explain": None, "algo": None, "total_steps": None,
-            "device": None}
+            "device": None, "last_action": None}
     for cell in CELLS:
         folder = results.cell(env, cell)
         if not folder.is_finished():
@@ -47,6 +47,7 @@ def read_env(results: ResultsFolder, env: str) -> dict:
         data["curves"].update(read_cell(folder, cell))
         config = folder.read_config()
         data["algo"], data["total_steps"] = config["algo"], config["total_steps"]
+        data["last_action"] = config.get("last_action", False)
         data["device"] = folder.read_summary()["device"]
     psrl = results.cell(env, "psrl")
     if psrl.holds_probe():

@@ -89,6 +89,21 @@ def table(result: RunResult, keys: list[str]) -> list[dict]:
             for i, a in enumerate(result.agents)]
 
 
+def folder_table(folder: RunFolder, keys: list[str]) -> list[dict]:
+    """`table`'s rows from a run folder's files (its agents, metrics.csv), checkpoints or not: a finished
+    sweep read back without compiling."""
+    returns, mse = defaultdict(list), defaultdict(list)
+    for row in folder.read_metrics():
+        returns[int(row["agent"])].append((int(row["eval"]), float(row["return"])))
+        mse[int(row["agent"])].append((int(row["eval"]), float(row["state_mse"])))
+    rows = []
+    for i, a in enumerate(folder.read_agents()):
+        ret, last_mse = [r for _, r in sorted(returns[i])], max(mse[i])[1]
+        rows.append({**{n: a[n] for n in keys}, "seed": a["seed"], "final_return": ret[-1],
+                     "auc": float(np.mean(ret)), "final_state_mse": last_mse})
+    return rows
+
+
 def rank(rows: list[dict], keys: list[str]) -> list[dict]:
     """Grid points, best first by mean final return over seeds: the swept values, seeds,
     return_mean, return_std, auc_mean, auc_std, state_mse_mean (ties keep the agents' order)."""

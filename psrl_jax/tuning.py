@@ -77,9 +77,11 @@ def plan(env_names: list[str], out: str | Path, seeds: int = TUNE_SEEDS, overrid
     return sweeps
 
 
-def by_auc(rows: list[dict], keys: list[str]) -> list[dict]:
-    """grid_search.rank's points, best first by mean AUC over seeds (ties: the higher final return)."""
-    return sorted(grid_search.rank(rows, keys), key=lambda p: -p["auc_mean"])
+def by_auc(rows: list[dict], keys: list[str], committed: dict) -> list[dict]:
+    """grid_search.rank's points, best first by mean AUC over seeds; ties go to the committed point (a
+    sweep where nothing learned changes nothing), then to the higher final return."""
+    return sorted(grid_search.rank(rows, keys),
+                  key=lambda p: (-p["auc_mean"], any(p[k] != committed[k] for k in keys)))
 
 
 def tune(env_names: list[str], out: str | Path, seeds: int = TUNE_SEEDS, overrides: dict | None = None,
@@ -100,13 +102,14 @@ def tune(env_names: list[str], out: str | Path, seeds: int = TUNE_SEEDS, overrid
             f"{seeds} seed(s) = {len(agents)} agents; {'finished earlier: read' if status == 'finished' else 'compiling...'}")
         if not folder.holds_sweep():
             folder.write_sweep(grid)
-        bar = ProgressBar(config.num_evals, progress and status != "finished")
-        try:
-            result = runner.run_agents(config, agents, folder, Observers([bar, grid_search.SweepWriter(folder, config, grid)]))
-        finally:
-            bar.close()
-        points = by_auc(grid_search.table(result, keys), keys)
+        if status != "finished":
+            bar = ProgressBar(config.num_evals, progress)
+            try:
+                runner.run_agents(config, agents, folder, Observers([bar, grid_search.SweepWriter(folder, config, grid)]))
+            finally:
+                bar.close()
         committed = {k: getattr(config, k) for k in keys}
+        points = by_auc(grid_search.folder_table(folder, keys), keys, committed)  # metrics.csv's: runs and reruns alike
         tuning["envs"].setdefault(env, {})[name] = {
             "grid": grid, "agents": len(agents), "points": points,
             "chosen": {k: points[0][k] for k in keys}, "committed": committed}

@@ -11,6 +11,7 @@ import contextlib
 import csv
 import io
 import json
+import shutil
 from collections import defaultdict
 
 import numpy as np
@@ -74,6 +75,18 @@ def test_every_method_gets_the_same_sweep_around_the_configs_values():
     assert tuning.tuned_methods("ppo") == ["true-state", "e2e", "e2e-bottleneck", "appo", "psrl"]
 
 
+def test_a_tie_keeps_the_committed_point():
+    def rows(auc, final):  # one seed per point of a 2 x 2 grid: every AUC as given
+        return [{"lr": lr, "beta": beta, "final_return": final.get((lr, beta), -200.0), "auc": auc.get((lr, beta), -200.0),
+                 "final_state_mse": 0.0} for lr in (1e-4, 3e-4) for beta in (1.0, 100.0)]
+    committed = {"lr": 3e-4, "beta": 1.0}
+    flat = tuning.by_auc(rows({}, {}), ["lr", "beta"], committed)  # nothing learned anywhere
+    assert {k: flat[0][k] for k in committed} == committed
+    tied = tuning.by_auc(rows({(1e-4, 100.0): -150.0, (3e-4, 100.0): -150.0}, {(3e-4, 100.0): -120.0}),
+                         ["lr", "beta"], committed)  # a tie between two others: the higher final return
+    assert [(p["lr"], p["beta"]) for p in tied[:3]] == [(3e-4, 100.0), (1e-4, 100.0), (3e-4, 1.0)]
+
+
 def test_the_choice_is_the_best_mean_auc_recomputed_from_each_sweeps_metrics(tuned):
     out, _ = tuned
     result = json.loads((out / tuning.TUNING_FILE).read_text())
@@ -98,9 +111,12 @@ def test_the_choice_is_the_best_mean_auc_recomputed_from_each_sweeps_metrics(tun
 
 def test_a_rerun_reads_the_finished_sweeps_back_and_trains_nothing(tuned, monkeypatch, own_configs):
     out, args = tuned
-    from psrl_jax import programs
+    from psrl_jax import programs, runner
 
+    for method in METHODS.split(","):  # as a sweep comes back from another machine: its files, no checkpoints
+        shutil.rmtree(out / "cartpole" / method / "checkpoint")
     monkeypatch.setattr(programs, "_jitted", lambda *a: pytest.fail("a finished sweep was compiled again"))
+    monkeypatch.setattr(runner, "run_agents", lambda *a, **k: pytest.fail("a finished sweep was run again"))
     before = (out / tuning.TUNING_FILE).read_text()
     code, printed, err = _main([*args, "--write-configs"])
     assert code == 0, printed + err

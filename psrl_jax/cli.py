@@ -66,10 +66,9 @@ def experiment_parser(prog: str, description: str) -> argparse.ArgumentParser:
 def experiment_args(a, envs=ENVS) -> tuple[list[str], dict]:
     """The envs of `experiment_parser`'s --envs (not given: `envs`), each checked, and the overrides of
     --set and --total-steps. ConfigError for an unknown env or a bad --set."""
-    if a.envs is None:
-        a.envs = ",".join(envs)
-    names = [e.strip() for e in a.envs.split(",") if e.strip()]
-    for name in names or [a.envs]:
+    given = ",".join(envs) if a.envs is None else a.envs
+    names = [e.strip() for e in given.split(",") if e.strip()]
+    for name in names or [given]:
         check_env(name)
     overrides = parse_overrides(a.set)
     if a.total_steps is not None:
@@ -84,6 +83,26 @@ def compile_cache(a):
     folder = compilation_cache.chosen_folder(a.no_compile_cache)
     with compilation_cache.keep_compiled(folder):
         yield compilation_cache.describe(folder)
+
+
+def run_experiment_command(p: argparse.ArgumentParser, argv, body, saved: str) -> int:
+    """A command over the paper's envs (reproduce, tune): parse argv, keep compiled programs in the cache,
+    run body(parsed flags, the cache's line for the plan) -> its exit code. Bad input: one line, exit code
+    2; a signal or a Ctrl-C: how to continue, from the last checkpoints of `saved` (its runs), exit code 130."""
+    a = p.parse_args(argv)
+    with compile_cache(a) as cache:
+        try:
+            return body(a, cache)
+        except ConfigError as e:
+            print(f"error: {e}", file=sys.stderr)
+            return 2
+        except Interrupted as e:
+            print(f"\n{e}. Rerun the same command to continue.", file=sys.stderr)
+            return 130
+        except KeyboardInterrupt:  # a Ctrl-C while compiling, or a second one while training
+            print(f"\naborted by Ctrl-C; rerun the same command to continue from the {saved}' last checkpoints",
+                  file=sys.stderr)
+            return 130
 
 
 def run_command(p: argparse.ArgumentParser, argv, body, errors: tuple = (ConfigError,)) -> int:

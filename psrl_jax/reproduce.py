@@ -44,7 +44,6 @@ import jax
 
 from psrl_jax import cli, reproduction
 from psrl_jax.config import ConfigError
-from psrl_jax.errors import Interrupted
 from psrl_jax.experiment import CELLS, ENVS, SEEDS, marked_envs
 from psrl_jax.report import write_results
 from psrl_jax.run_folder import ResultsFolder
@@ -82,56 +81,38 @@ def unmarked_overrides(names: list[str], overrides: dict) -> dict:
 
 
 def main(argv=None) -> int:
-    a = build_parser().parse_args(argv)
-    with cli.compile_cache(a) as cache:
-        return _reproduce(a, cache)
+    return cli.run_experiment_command(build_parser(), argv, _reproduce, saved="cells")
 
 
 def _reproduce(a, cache: str) -> int:
-    try:
-        names, overrides = cli.experiment_args(a, marked_envs() if a.unmarked else ENVS)
-        cells = None if a.cells is None else [c.strip() for c in a.cells.split(",")]
-        seeds = SEEDS if a.seeds is None else a.seeds  # None tells --merge that none was given
-        grid = ResultsFolder(a.out).unmarked if a.unmarked else Path(a.out)  # the folder this run fills
-        t0 = time.perf_counter()
-        if a.merge is not None:
-            if overrides or a.seeds is not None:
-                raise ConfigError("--merge trains nothing: it takes --envs, --cells and --out, "
-                                  "not --seeds, --set or --total-steps")
-            reproduction.check_cells(cells or [])
-            merged = reproduction.merge(a.merge, grid, names, cells, copy=not a.dry_run)
-            if a.dry_run:
-                print(f"would merge {len(merged)} cell(s) into {grid}/: {', '.join(merged)}")
-                return 0
-            done = f"merged {len(merged)} cell(s) ({', '.join(merged)})"
-        else:
-            if a.unmarked:
-                overrides = {**overrides, **unmarked_overrides(names, overrides)}
-            if a.dry_run:
-                print(reproduction.format_cells(reproduction.experiment_cells(names, seeds, grid, overrides, cells),
-                                                grid))
-                return 0
-            print(cache, flush=True)
-            reproduction.run_experiment(names, seeds, grid, overrides, cells, not a.no_progress)
-            done = f"{len(names)} env(s) in {time.perf_counter() - t0:.0f} s"
-    except ConfigError as e:
-        print(f"error: {e}", file=sys.stderr)
-        return 2
-    except Interrupted as e:
-        print(f"\n{e}. Rerun the same command to continue.", file=sys.stderr)
-        return 130
-    except KeyboardInterrupt:  # a Ctrl-C while compiling, or a second one while training
-        print("\naborted by Ctrl-C; rerun the same command to continue from the cells' last checkpoints",
-              file=sys.stderr)
-        return 130
+    names, overrides = cli.experiment_args(a, marked_envs() if a.unmarked else ENVS)
+    cells = None if a.cells is None else [c.strip() for c in a.cells.split(",")]
+    seeds = SEEDS if a.seeds is None else a.seeds  # None tells --merge that none was given
+    grid = ResultsFolder(a.out).unmarked if a.unmarked else Path(a.out)  # the folder this run fills
+    t0 = time.perf_counter()
+    if a.merge is not None:
+        if overrides or a.seeds is not None:
+            raise ConfigError("--merge trains nothing: it takes --envs, --cells and --out, "
+                              "not --seeds, --set or --total-steps")
+        reproduction.check_cells(cells or [])
+        merged = reproduction.merge(a.merge, grid, names, cells, copy=not a.dry_run)
+        if a.dry_run:
+            print(f"would merge {len(merged)} cell(s) into {grid}/: {', '.join(merged)}")
+            return 0
+        done = f"merged {len(merged)} cell(s) ({', '.join(merged)})"
+    else:
+        if a.unmarked:
+            overrides = {**overrides, **unmarked_overrides(names, overrides)}
+        if a.dry_run:
+            print(reproduction.format_cells(reproduction.experiment_cells(names, seeds, grid, overrides, cells), grid))
+            return 0
+        print(cache, flush=True)
+        reproduction.run_experiment(names, seeds, grid, overrides, cells, not a.no_progress)
+        done = f"{len(names)} env(s) in {time.perf_counter() - t0:.0f} s"
     if jax.process_index() != 0:  # one process of a multi-host run writes the files
         return 0
     results = ResultsFolder(grid)
-    try:
-        written = write_results(a.out)
-    except ConfigError as e:  # a cell's file that does not read (files.BrokenFile): one line
-        print(f"error: {e}", file=sys.stderr)
-        return 2
+    written = write_results(a.out)  # a cell's file that does not read (files.BrokenFile): ConfigError, one line
     print(f"{done}; wrote {a.out}/: " + ", ".join(str(p.relative_to(a.out)) for p in [results.timing_file, *written]))
     failed = [(env, cell) for env, e in results.load_timing()["envs"].items()
               for cell, t in e["cells"].items() if t["status"] == "failed"]

@@ -23,8 +23,7 @@ from pathlib import Path
 import jax
 
 from psrl_jax import cli, memory, tuning
-from psrl_jax.config import METHOD_SECTION, ConfigError, env_config_path, load_yaml
-from psrl_jax.errors import Interrupted
+from psrl_jax.config import METHOD_SECTION, env_config_path, load_yaml
 from psrl_jax.experiment import TUNE_SEEDS
 from psrl_jax.run_folder import write_text
 
@@ -41,31 +40,18 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv=None) -> int:
-    a = build_parser().parse_args(argv)
-    with cli.compile_cache(a) as cache:
-        return _tune(a, cache)
+    return cli.run_experiment_command(build_parser(), argv, _tune, saved="sweeps")
 
 
 def _tune(a, cache: str) -> int:
-    try:
-        names, overrides = cli.experiment_args(a)
-        methods = None if a.methods is None else [m.strip() for m in a.methods.split(",") if m.strip()]
-        if a.dry_run:
-            for env, name, config, _, agents, folder in tuning.plan(names, a.out, a.seeds, overrides, methods):
-                print(f"{env} / {name} -> {folder.path}: {memory.plan_text(config, agents, None)}")
-            return 0
-        print(cache, flush=True)
-        result = tuning.tune(names, a.out, a.seeds, overrides, methods, not a.no_progress)
-    except ConfigError as e:
-        print(f"error: {e}", file=sys.stderr)
-        return 2
-    except Interrupted as e:
-        print(f"\n{e}. Rerun the same command to continue.", file=sys.stderr)
-        return 130
-    except KeyboardInterrupt:
-        print("\naborted by Ctrl-C; rerun the same command to continue from the sweeps' last checkpoints",
-              file=sys.stderr)
-        return 130
+    names, overrides = cli.experiment_args(a)
+    methods = None if a.methods is None else [m.strip() for m in a.methods.split(",") if m.strip()]
+    if a.dry_run:
+        for env, name, config, _, agents, folder in tuning.plan(names, a.out, a.seeds, overrides, methods):
+            print(f"{env} / {name} -> {folder.path}: {memory.plan_text(config, agents, None)}")
+        return 0
+    print(cache, flush=True)
+    result = tuning.tune(names, a.out, a.seeds, overrides, methods, not a.no_progress)
     if jax.process_index() != 0:
         return 0
     written = [Path(a.out) / tuning.TUNING_FILE, Path(a.out) / tuning.TUNING_TABLE]

@@ -25,7 +25,7 @@ from psrl_jax.agents import agent_grid, point_label
 from psrl_jax.config import FIELDS, Config, ConfigError, HParams, config_from_flags, make_config, to_dict
 from psrl_jax.jaxpr_use import used_inputs
 from psrl_jax.observers import Observer, Observers, RunResult
-from psrl_jax.outputs import agent_scores, write_csv
+from psrl_jax.outputs import agent_scores, curve_scores, write_csv
 from psrl_jax.run_folder import RunFolder, write_atomic, write_text
 from psrl_jax.trainers import make_trainer
 
@@ -92,15 +92,13 @@ def table(result: RunResult, keys: list[str]) -> list[dict]:
 def folder_table(folder: RunFolder, keys: list[str]) -> list[dict]:
     """`table`'s rows from a run folder's files (its agents, metrics.csv), checkpoints or not: a finished
     sweep read back without compiling."""
-    returns, mse = defaultdict(list), defaultdict(list)
+    evals = defaultdict(list)  # agent -> its (eval, return, state_mse)
     for row in folder.read_metrics():
-        returns[int(row["agent"])].append((int(row["eval"]), float(row["return"])))
-        mse[int(row["agent"])].append((int(row["eval"]), float(row["state_mse"])))
+        evals[int(row["agent"])].append((int(row["eval"]), float(row["return"]), float(row["state_mse"])))
     rows = []
     for i, a in enumerate(folder.read_agents()):
-        ret, last_mse = [r for _, r in sorted(returns[i])], max(mse[i])[1]
-        rows.append({**{n: a[n] for n in keys}, "seed": a["seed"], "final_return": ret[-1],
-                     "auc": float(np.mean(ret)), "final_state_mse": last_mse})
+        _, returns, mse = zip(*sorted(evals[i]))
+        rows.append({**{n: a[n] for n in keys}, "seed": a["seed"], **curve_scores(returns, mse)})
     return rows
 
 

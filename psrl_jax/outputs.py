@@ -40,12 +40,15 @@ def dimension_key(name: str) -> str:
     return re.sub(r"[^0-9A-Za-z]+", "_", name)
 
 
+def curve_scores(returns, state_mse) -> dict[str, float]:
+    """One agent's evaluations, f[E] each in order -> final_return (the last evaluation's), auc (the mean
+    of its evaluation returns) and final_state_mse (raw units; NaN for methods without a state predictor)."""
+    return {"final_return": float(returns[-1]), "auc": float(np.mean(returns)), "final_state_mse": float(state_mse[-1])}
+
+
 def agent_scores(result: RunResult, i: int) -> dict[str, float]:
-    """Agent i's final_return (its last evaluation's), auc (the mean of its evaluation returns) and
-    final_state_mse (raw units; NaN for methods without a state predictor)."""
-    m = result.metrics
-    return {"final_return": float(m["return"][i, -1]), "auc": float(np.mean(m["return"][i])),
-            "final_state_mse": float(m["state_mse"][i, -1])}
+    """Agent i's curve_scores."""
+    return curve_scores(result.metrics["return"][i], result.metrics["state_mse"][i])
 
 
 def summarise(result: RunResult) -> list[dict]:

@@ -32,10 +32,16 @@ def write_results(out: str | Path) -> list[Path]:
     marked ones. -> the files written."""
     results = ResultsFolder(out)
     unmarked = ResultsFolder(results.unmarked)
-    written = write_results(unmarked.path) if read_results(unmarked) else []
-    data = read_results(results)
-    written += write_figures(data, results)
+    plain = read_results(unmarked)
+    written = _write(unmarked, plain, {}) if plain else []
+    return written + _write(results, read_results(results), plain)
+
+
+def _write(results: ResultsFolder, data: dict[str, dict], unmarked: dict[str, dict]) -> list[Path]:
+    """The figures, Table 1 and report.md of `data` (read_results) into `results`, the report with
+    `unmarked` beside it. -> the files written."""
+    written = write_figures(data, results)
     table = table1(data)
     write_table1(table, table1_dims(data), results)
-    write_text(results.report_file, report(data, table, results.load_timing(), read_results(unmarked)))
+    write_text(results.report_file, report(data, table, results.load_timing(), unmarked))
     return [*written, results.table1_csv, results.table1_dims_csv, results.table1_md, results.report_file]

@@ -12,7 +12,7 @@ from psrl_jax.report.distilled import distilled_section
 from psrl_jax.report.marker import marker_section, observations_note
 from psrl_jax.report.statistics import iqm_interval
 from psrl_jax.report.table1 import pm, table1_markdown
-from psrl_jax.report.verdicts import scored, verdict
+from psrl_jax.report.verdicts import auc, verdict
 
 VERDICTS = ("agrees", "does not agree", "inconclusive", "no signal", "not run")
 ACROSS = ("true-state", "E2E", "E2E-(0+n)", "asymmetric", "PSRL-0")  # the across-envs table's methods
@@ -40,10 +40,10 @@ def method_table(data: dict) -> str:
              "| --- | --- | --- | --- | --- | --- |"]
     for name, c in data["curves"].items():
         final, mse = c["return"][:, -1], c["state_mse"][:, -1]
-        auc = scored(c, c.get("switch"), data["total_steps"]).mean(1)
+        aucs = auc(c, data["total_steps"])
         mse_text = pm(mse.mean(), mse.std()) if np.isfinite(mse).all() else "-"
         lines.append(f"| {name} | {len(c['seeds'])} | {pm(final.mean(), final.std(), 4)} | "
-                     f"{pm(auc.mean(), auc.std(), 4)} | {_interval([auc])} | {mse_text} |")
+                     f"{pm(aucs.mean(), aucs.std(), 4)} | {_interval([aucs])} | {mse_text} |")
     return "\n".join(lines) + "\n"
 
 
@@ -150,7 +150,7 @@ def report(data: dict[str, dict], table: list[dict], timing: dict, unmarked: dic
                 text.append(f"| {claim.text} | {numbers} | {result} |")
             text.append("")
     if unmarked or any(d.get("last_action") for d in data.values()):
-        text.append(marker_section(data, unmarked))
+        text.append(marker_section(rows, data, unmarked))
     text.append("## Table 1\n\n" + (table1_markdown(table) if table else "Not run.\n"))
     text.append(distilled_section(data))
     text.append("## Timing\n\nWall time of each cell (the invocations that trained it), compile and training "

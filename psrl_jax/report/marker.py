@@ -4,11 +4,9 @@ verdicts beside the marked grid's."""
 
 from __future__ import annotations
 
-from psrl_jax.config import DEFAULT_ALGO
 from psrl_jax.experiment import ENVS, TITLES
-from psrl_jax.report.claims import paper_claims
 from psrl_jax.report.table1 import pm
-from psrl_jax.report.verdicts import scored, verdict
+from psrl_jax.report.verdicts import auc, verdict
 
 HOW = "`python -m psrl_jax.reproduce --unmarked` runs it into unmarked/"
 
@@ -27,13 +25,14 @@ def observations_note(data: dict[str, dict]) -> str:
 def _auc(data: dict, label: str) -> str:
     """A method's AUC, mean +- std over seeds (a two-stage method's after its switch), and its final return."""
     c = data["curves"][label]
-    auc, final = scored(c, c.get("switch"), data["total_steps"]).mean(1), c["return"][:, -1]
-    return f"{pm(auc.mean(), auc.std(), 4)} | {pm(final.mean(), final.std(), 4)}"
+    aucs, final = auc(c, data["total_steps"]), c["return"][:, -1]
+    return f"{pm(aucs.mean(), aucs.std(), 4)} | {pm(final.mean(), final.std(), 4)}"
 
 
-def marker_section(data: dict[str, dict], unmarked: dict[str, dict]) -> str:
+def marker_section(rows: dict[str, dict], data: dict[str, dict], unmarked: dict[str, dict]) -> str:
     """Markdown: per env run both with and without the marker, each method's AUC and final return, and
-    each claim's verdict, with the marker and without."""
+    each claim's verdict, with the marker (`rows`: env -> section -> the report's (claim, verdict,
+    numbers) of `data`) and without."""
     text = ["## Without the last-action marker\n"]
     envs = [env for env in ENVS if env in data and env in unmarked]
     if not envs:
@@ -47,7 +46,7 @@ def marker_section(data: dict[str, dict], unmarked: dict[str, dict]) -> str:
         text += [f"| {label} | {_auc(marked, label)} | {_auc(plain, label)} |"
                  for label in marked["curves"] if label in plain["curves"]]
         text += ["", "| paper's claim or project target | verdict, marked | verdict, unmarked |", "| --- | --- | --- |"]
-        for claims in paper_claims(env, marked["algo"] or DEFAULT_ALGO[env]).values():
-            text += [f"| {claim.text} | {verdict(claim, marked)[0]} | {verdict(claim, plain)[0]} |" for claim in claims]
+        for claims in rows[env].values():
+            text += [f"| {claim.text} | {result} | {verdict(claim, plain)[0]} |" for claim, result, _ in claims]
         text.append("")
     return "\n".join(text) + "\n"

@@ -25,6 +25,12 @@ def scored(curve: dict, after: float | None, total_steps) -> np.ndarray:
     return curve["return"][:, np.asarray(curve["env_steps"]) > after * total_steps]
 
 
+def auc(curve: dict, total_steps) -> np.ndarray:
+    """A method's AUC per seed, f64[S], as the tables give it: its mean evaluation return, a two-stage
+    method's over the evaluations after its own switch."""
+    return scored(curve, curve.get("switch"), total_steps).mean(1)
+
+
 def _auc_check(relation: str, a: str, b: str, data: dict):
     curves = data["curves"]
     after = switch_of(curves, (a, b))
